@@ -1,0 +1,41 @@
+# goatd configuration: the documented default for the real GOAT robot.
+# Units are SI throughout (m, s, rad, A); motor units exist only inside the drivers.
+# Check a file with:  goatd check-config config/goatd.yaml   (prints the resolved config, or every problem)
+
+robot:
+  id: goat-01                  # robot name; Zenoh keys are goat/<id>/... (letters, digits, '-' and '_')
+
+motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 motors)
+  port: /dev/dynamixel         # serial device; systemd/99-goat-serial.rules makes this symlink for the U2D2
+  baudrate: 1000000            # bit/s; every motor must already be set to it (SDK accepts 9600 ... 4000000)
+  latency_timer_s: 0.001       # s; USB-serial latency timer (udev sets the FTDI's to 1 ms); sizes reply timeouts
+  retries: 2                   # extra attempts of a failed read within one control tick
+  bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
+  allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
+  wheels:                      # four wheel motors, velocity mode
+    radius_m: 0.10             # m; wheel radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
+    velocity_limit_rad_s: 4.79 # rad/s; Velocity Limit written at bring-up (4.79 rad/s = 200 x 0.229 rpm)
+    front_left:  {id: 11, sign: -1}   # Dynamixel ID; sign +1/-1 turns the motor's positive direction into forward
+    rear_left:   {id: 12, sign: -1}
+    rear_right:  {id: 13, sign: 1}
+    front_right: {id: 14, sign: 1}
+  winches:                     # two winch motors, extended-position mode; they morph the frame
+    spool_radius_m: 0.01       # m; radius of the spool the tendon winds on
+    keep_torque_on_close: true # keep winch torque when goatd stops (false lets the frame spring back)
+    left:                      # left winch
+      id: 21                   # Dynamixel ID
+      sign: 1                  # +1/-1: turns the motor's positive direction into paying tendon out
+      zero_position_rad: 0.0   # rad; calibrated multi-turn angle at which the tendon has zero_length_m
+      zero_length_m: 0.30      # m; tendon length at that angle
+    right:                     # right winch
+      id: 22
+      sign: 1
+      zero_position_rad: 0.0
+      zero_length_m: 0.30
+
+imu:                           # the payload IMU: an Xsens MTi over Xbus (MTData2)
+  port: /dev/imu               # serial device; systemd/99-goat-serial.rules makes this symlink
+  baudrate: 115200             # bit/s; 115200 carries the 73-byte frame up to ~157 Hz
+  rate_hz: 100                 # Hz; MTData2 output rate requested at start (1-400)
+  configure: true              # send GoToConfig / SetOutputConfiguration / GoToMeasurement at start
+  ack_timeout_s: 0.5           # s; wait for each configuration acknowledgement

@@ -1,0 +1,1 @@
+"""Hardware drivers behind small interfaces (``drivers.interfaces``), and byte-exact fakes (``drivers.fake``)."""

@@ -1,0 +1,1 @@
+"""Xsens MTi IMUs over the Xbus protocol (MTData2 output)."""

@@ -1,0 +1,5 @@
+import sys
+
+from goatd.cli import main
+
+sys.exit(main())

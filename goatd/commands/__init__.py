@@ -1,0 +1,5 @@
+"""One module per ``goatd`` subcommand: ``add_arguments(parser)`` and ``run(args) -> int``.
+
+Command modules keep heavy imports (torch, zenoh, the drivers) inside ``run`` so that building the parser stays
+cheap.
+"""

@@ -1,0 +1,33 @@
+"""``goatd check-config FILE``: print the resolved configuration, or every problem (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import yaml
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="YAML configuration file")
+    parser.add_argument("--json", action="store_true", help="print the resolved config as JSON instead of YAML")
+
+
+def run(args: argparse.Namespace) -> int:
+    from goatd import config
+    from goatd.errors import ConfigError
+
+    try:
+        resolved = config.load(args.file)
+    except ConfigError as exc:
+        for problem in exc.problems:
+            print(problem, file=sys.stderr)
+        print(f"{args.file}: {len(exc.problems)} problem(s)", file=sys.stderr)
+        return 2
+    data = config.to_dict(resolved)
+    if args.json:
+        print(json.dumps(data))
+    else:
+        print(yaml.safe_dump(data, sort_keys=False), end="")
+    return 0
