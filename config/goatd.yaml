@@ -35,7 +35,7 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
 
 imu:                           # the payload IMU: an Xsens MTi over Xbus (MTData2)
   port: /dev/imu               # serial device; systemd/99-goat-serial.rules makes this symlink
-  baudrate: 115200             # bit/s; 115200 carries the 73-byte frame up to ~157 Hz
-  rate_hz: 100                 # Hz; MTData2 output rate requested at start (1-400)
+  baudrate: 115200             # bit/s; must carry rate_hz frames of 88 bytes (115200 carries up to ~130 Hz)
+  rate_hz: 100                 # Hz; MTData2 output rate requested at start (1-400, and within the baud rate)
   configure: true              # send GoToConfig / SetOutputConfiguration / GoToMeasurement at start
   ack_timeout_s: 0.5           # s; wait for each configuration acknowledgement

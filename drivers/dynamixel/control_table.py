@@ -179,3 +179,25 @@ def status_error_name(error_byte: int) -> str | None:
     if code == 0:
         return None
     return STATUS_ERRORS.get(code, f"error {code}")
+
+
+@dataclass(frozen=True, slots=True)
+class IndirectBlock:
+    """One Indirect Address/Data area: data byte ``n`` stands for the table byte that address ``n`` names."""
+
+    address_start: int
+    """Indirect Address 1 (2 bytes each, default: the address of its own data byte)."""
+    data_start: int
+    """Indirect Data 1 (1 byte each)."""
+    count: int
+
+
+INDIRECT_BLOCKS: Final[tuple[IndirectBlock, ...]] = (IndirectBlock(168, 224, 28), IndirectBlock(578, 634, 28))
+
+
+def register_at(address: int) -> Register | None:
+    """The register whose bytes include ``address`` (None for the indirect areas and reserved addresses)."""
+    return _REGISTER_BY_BYTE.get(address)
+
+
+_REGISTER_BY_BYTE: Final[dict[int, Register]] = {r.address + offset: r for r in XM430_W350 for offset in range(r.size)}

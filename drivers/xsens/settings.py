@@ -6,6 +6,10 @@ from dataclasses import dataclass
 
 from goatd.schema import setting
 
+FULL_FRAME_BYTES = 88
+"""One MTData2 frame with the seven items goatd configures (tests/test_mti_link_budget.py checks it)."""
+BITS_PER_BYTE = 10
+
 
 @dataclass(frozen=True, slots=True)
 class ImuSettings:
@@ -13,7 +17,7 @@ class ImuSettings:
     baudrate: int = setting(
         115200,
         unit="bit/s",
-        doc="IMU baud rate; 115200 carries the 73-byte frame up to ~157 Hz",
+        doc="IMU baud rate; must carry rate_hz frames of 88 bytes (115200 carries up to ~130 Hz)",
         choices=(9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 2000000),
     )
     rate_hz: int = setting(100, unit="Hz", doc="MTData2 output rate requested at start", ge=1, le=400)
@@ -21,6 +25,16 @@ class ImuSettings:
         True,
         doc="send GoToConfig / SetOutputConfiguration / GoToMeasurement at start (false: use stored setup)",
     )
-    ack_timeout_s: float = setting(
-        0.5, unit="s", doc="how long to wait for each configuration acknowledgement", gt=0.0
-    )
+    ack_timeout_s: float = setting(0.5, unit="s", doc="how long to wait for each configuration acknowledgement", gt=0.0)
+
+    def problems(self) -> list[tuple[str, str]]:
+        """Cross-field rule: the requested rate must fit the link, or the device silently drops samples."""
+        needed = self.rate_hz * FULL_FRAME_BYTES * BITS_PER_BYTE
+        if self.configure and needed > self.baudrate:
+            fits = f"{self.baudrate} bit/s (<= {self.max_rate_hz()} Hz)"
+            return [("rate_hz", f"expected a rate that fits {fits}, found {self.rate_hz}")]
+        return []
+
+    def max_rate_hz(self) -> int:
+        """Highest output rate the configured baud rate carries."""
+        return self.baudrate // (FULL_FRAME_BYTES * BITS_PER_BYTE)

@@ -1,0 +1,100 @@
+"""Cost of turning MTi bytes into a sample: Xbus stream parsing plus MTData2 decoding, per frame.
+
+``run()`` returns one row per case; ``python -m benchmarks.mti`` prints them as a Markdown table.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from drivers.xsens import mtdata2
+from drivers.xsens.mtdata2 import STANDARD_XDIS, MtData2
+from drivers.xsens.xbus import XbusParser, build_frame
+
+EXAMPLE_73 = bytes.fromhex(
+    "FA FF 36 44 10 20 02 00 01 10 60 04 00 00 27 10 20 10 10 3F 80 00 00 00 00 00 00 00 00 00 00 00 00 00 00"
+    " 40 20 0C 00 00 00 00 00 00 00 00 41 1C F5 C3 80 20 0C 00 00 00 00 00 00 00 00 00 00 00 00 E0 20 04 00 00"
+    " 00 03 76"
+)
+"""The reference's level-and-still frame."""
+FULL_FRAME = build_frame(
+    0x36,
+    mtdata2.encode(
+        MtData2(1234, 98765, (0.9, 0.1, -0.2, 0.3), (0.1, -0.2, 9.8), (0.01, 0.02, -0.03), (0.001, 0.002, 0.003), 3),
+        STANDARD_XDIS,
+    ),
+)
+"""What the driver configures: all seven items (88 bytes)."""
+
+WARMUP = 2_000
+N = 20_000
+
+
+def _time_ns(step: Callable[[], object], n: int = N) -> list[int]:
+    for _ in range(WARMUP):
+        step()
+    clock = time.perf_counter_ns
+    samples = []
+    for _ in range(n):
+        t0 = clock()
+        step()
+        samples.append(clock() - t0)
+    return samples
+
+
+def _row(name: str, samples_ns: list[int]) -> dict[str, object]:
+    ordered = sorted(samples_ns)
+    return {
+        "name": name,
+        "median_us": round(ordered[len(ordered) // 2] / 1000, 2),
+        "p99_us": round(ordered[int(len(ordered) * 0.99)] / 1000, 2),
+        "n": len(ordered),
+    }
+
+
+def _parse_and_decode(frame: bytes) -> Callable[[], object]:
+    parser = XbusParser()
+
+    def step() -> object:
+        return [mtdata2.decode(f.payload) for f in parser.feed(frame)]
+
+    return step
+
+
+def _parse_only(frame: bytes) -> Callable[[], object]:
+    parser = XbusParser()
+    return lambda: parser.feed(frame)
+
+
+def _decode_only(frame: bytes) -> Callable[[], object]:
+    payload = frame[4:-1]
+    return lambda: mtdata2.decode(payload)
+
+
+def _in_two_reads(frame: bytes) -> Callable[[], object]:
+    # A read that brings part of a frame, then the rest: common at low baud rates.
+    parser = XbusParser()
+    halves = (frame[:40], frame[40:])
+    return lambda: [mtdata2.decode(f.payload) for half in halves for f in parser.feed(half)]
+
+
+def run() -> list[dict[str, object]]:
+    rows = []
+    for frame, label in ((EXAMPLE_73, "reference frame"), (FULL_FRAME, "full frame")):
+        size = f"{len(frame)}-byte {label}"
+        rows.append(_row(f"mti parse+decode, {size}", _time_ns(_parse_and_decode(frame))))
+        rows.append(_row(f"mti xbus parse only, {size}", _time_ns(_parse_only(frame))))
+        rows.append(_row(f"mti mtdata2 decode only, {size}", _time_ns(_decode_only(frame))))
+    rows.append(
+        _row(f"mti parse+decode, {len(FULL_FRAME)}-byte frame in two reads", _time_ns(_in_two_reads(FULL_FRAME)))
+    )
+    return rows
+
+
+if __name__ == "__main__":
+    table = run()
+    print("| case | median µs | p99 µs | n |")
+    print("| --- | ---: | ---: | ---: |")
+    for row in table:
+        print(f"| {row['name']} | {row['median_us']} | {row['p99_us']} | {row['n']} |")
