@@ -54,6 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # `goatd probe ... --json | head`: the reader left; say nothing more, and keep Python from complaining.
+        sys.stderr.close()
+        return 141
     return code
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from drivers.fake.process import fake_in_subprocess
 from drivers.fake.pty import PtyPort
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,17 +21,8 @@ GOATD = [sys.executable, "-m", "goatd"]
 
 @pytest.fixture
 def fake_imu() -> Iterator[tuple[subprocess.Popen[str], str]]:
-    proc = subprocess.Popen(
-        [*GOATD, "fake", "imu", "--rate", "50"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    try:
-        assert proc.stdout is not None
-        path = proc.stdout.readline().strip()  # bounded by the test timeout should the fake hang
-        yield proc, path
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=5)
+    with fake_in_subprocess("imu", "--rate", "50") as fake:
+        yield fake.process, fake.path
 
 
 def test_fake_and_probe_processes(fake_imu: tuple[subprocess.Popen[str], str]) -> None:

@@ -1,9 +1,9 @@
 """``goatd demo`` (what ``make run`` runs): the emulated robot driven through the real drivers, no hardware.
 
-It starts the XM430-W350 bus emulator and the MTi emulator on pseudo-terminals, brings both up with the real
-drivers exactly as on the robot, and drives a scripted session (forward, yaw, morph, stop) at the control rate,
-showing what the drivers read. The asyncio daemon with the estimator and the PID replaces the scripted loop in a
-later issue; the emulated devices and the drivers stay as they are.
+It starts the XM430-W350 bus emulator and the MTi emulator on pseudo-terminals, each in its own process as real
+devices would be, brings both up with the real drivers exactly as on the robot, and drives a scripted session
+(forward, yaw, morph, stop) at the control rate, showing what the drivers read. The asyncio daemon with the
+estimator and the PID replaces the scripted loop in a later issue; the emulated devices and the drivers stay.
 """
 
 from __future__ import annotations
@@ -41,8 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from drivers.dynamixel.bus import DynamixelBus
-    from drivers.fake.mti import FakeMti
-    from drivers.fake.xm430 import FakeXM430Bus
+    from drivers.fake.process import fake_in_subprocess
     from drivers.xsens.mti import XsensMti
     from goatd import config
 
@@ -62,10 +61,12 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    # Ctrl-C in a terminal reaches the emulators too (same process group); they exit cleanly on SIGINT.
 
+    id_list = ",".join(str(i) for i in ids)
     with (
-        FakeXM430Bus(ids, baudrate=cfg.motors.baudrate) as fake_bus,
-        FakeMti(baudrate=cfg.imu.baudrate, rate_hz=cfg.imu.rate_hz) as fake_imu,
+        fake_in_subprocess("motors", "--ids", id_list, "--baud", str(cfg.motors.baudrate)) as fake_bus,
+        fake_in_subprocess("imu", "--rate", str(cfg.imu.rate_hz), "--baud", str(cfg.imu.baudrate)) as fake_imu,
     ):
         print(f"motor bus emulator on {fake_bus.path}, IMU emulator on {fake_imu.path}", flush=True)
         motors = DynamixelBus(dataclasses.replace(cfg.motors, port=fake_bus.path))

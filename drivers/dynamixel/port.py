@@ -1,0 +1,164 @@
+"""A dynamixel-sdk ``PortHandler`` that waits in the kernel and sizes its timeouts for this robot's adapter.
+
+The stock handler opens the port with ``timeout=0`` and the packet handler polls ``readPort`` until a deadline
+passes, so every wait for a status packet spins a core and holds the GIL (the daemon's event loop then runs late).
+Its deadlines also assume the FTDI default 16 ms latency timer and use the wall clock, which NTP may step.
+
+:class:`LowLatencyPortHandler` keeps the SDK's packet logic untouched and changes only the waiting:
+
+* ``readPort`` blocks in ``poll()`` until a byte arrives or the packet deadline passes, then returns what the
+  kernel has; the SDK's loop therefore wakes once per burst of bytes, not once per microsecond;
+* time comes from ``time.monotonic()``;
+* a reply's deadline is the wire time of the instruction just sent plus the reply, plus two latency-timer
+  periods (a USB-serial adapter may deliver a reply in two USB transfers, each held up to one period), plus a
+  small margin.
+
+Like the SDK it has no locking: one thread owns the port (see :mod:`drivers.dynamixel.bus`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import termios
+import time
+from collections.abc import Callable, Sequence
+from typing import TypeVar
+
+import serial
+from dynamixel_sdk import PortHandler
+
+from drivers.errors import PortError
+
+log = logging.getLogger(__name__)
+
+_T = TypeVar("_T")
+
+BITS_PER_BYTE = 10
+"""Start bit, 8 data bits, stop bit."""
+
+DEFAULT_MARGIN_S = 0.001
+"""Slack for the motor's own processing time and the host's scheduling jitter."""
+
+# dynamixel-sdk keeps time in milliseconds; these constants make the unit visible at each conversion.
+_MS_PER_S = 1000.0
+
+
+def reply_timeout_s(
+    tx_bytes: int, rx_bytes: int, baudrate: int, latency_timer_s: float, margin_s: float = DEFAULT_MARGIN_S
+) -> float:
+    """Seconds to wait for a reply of ``rx_bytes`` after sending ``tx_bytes``: wire time, adapter latency, margin."""
+    wire_s = (tx_bytes + rx_bytes) * BITS_PER_BYTE / baudrate
+    return wire_s + 2.0 * latency_timer_s + margin_s
+
+
+class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is untyped
+    """A ``PortHandler`` whose reads block in the kernel until bytes arrive or the packet deadline passes."""
+
+    # Attributes the SDK's untyped base class sets, declared so the type checker knows them.
+    port_name: str
+    baudrate: int
+    is_open: bool
+    is_using: bool
+    ser: serial.Serial | None
+    packet_start_time: float
+    packet_timeout: float
+    tx_time_per_byte: float
+
+    def __init__(self, port_name: str, *, latency_timer_s: float = 0.001, margin_s: float = DEFAULT_MARGIN_S) -> None:
+        super().__init__(port_name)
+        self.latency_timer_s = latency_timer_s
+        self.margin_s = margin_s
+        self._last_tx_bytes = 0
+        self._poller: select.poll | None = None
+
+    # --- opening and closing --------------------------------------------------------------------------------
+
+    def setupPort(self, cflag_baud: int) -> bool:
+        if self.is_open:
+            self.closePort()
+        try:
+            # exclusive: a second master on a half-duplex bus (another goatd, a probe) corrupts both.
+            self.ser = serial.Serial(
+                port=self.port_name, baudrate=self.baudrate, bytesize=serial.EIGHTBITS, timeout=0, exclusive=True
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise PortError(f"{self.port_name}: cannot open at {self.baudrate} bit/s: {exc}") from exc
+        try:
+            self.ser.set_low_latency_mode(True)
+        except (ValueError, OSError, AttributeError) as exc:
+            # A pty or a non-FTDI adapter has no ASYNC_LOW_LATENCY; the udev latency timer does the real work.
+            log.debug("%s: low-latency mode unavailable (%s)", self.port_name, exc)
+        self._poller = select.poll()
+        self._poller.register(self.ser.fileno(), select.POLLIN | select.POLLPRI)
+        self.is_open = True
+        self.tx_time_per_byte = BITS_PER_BYTE * _MS_PER_S / self.baudrate
+        self.clearPort()
+        return True
+
+    def closePort(self) -> None:
+        self.is_open = False
+        self.is_using = False
+        self._poller = None
+        if self.ser is not None:
+            try:
+                self.ser.close()
+            except (serial.SerialException, OSError, termios.error) as exc:
+                log.warning("%s: error while closing: %s", self.port_name, exc)
+
+    # --- byte I/O -------------------------------------------------------------------------------------------
+
+    def clearPort(self) -> None:
+        self._guard(lambda ser: ser.reset_input_buffer())
+
+    def writePort(self, packet: Sequence[int]) -> int:
+        self._last_tx_bytes = len(packet)
+        return self._guard(lambda ser: ser.write(bytes(packet)) or 0)
+
+    def readPort(self, length: int) -> bytes:
+        if length <= 0:
+            return b""
+        return self._guard(lambda ser: self._wait_and_read(ser, length))
+
+    def getBytesAvailable(self) -> int:
+        return self._guard(lambda ser: ser.in_waiting)
+
+    def _wait_and_read(self, ser: serial.Serial, length: int) -> bytes:
+        remaining_s = self._deadline_s() - time.monotonic()
+        if remaining_s > 0 and ser.in_waiting == 0 and self._poller is not None:
+            # poll() takes whole milliseconds; round up so it never wakes just before the deadline and spins.
+            self._poller.poll(math.ceil(remaining_s * _MS_PER_S))
+        return ser.read(length)
+
+    # --- deadlines (the SDK's interface is in milliseconds) -------------------------------------------------
+
+    def setPacketTimeout(self, packet_length: int) -> None:
+        self.packet_start_time = self.getCurrentTime()
+        timeout_s = reply_timeout_s(
+            self._last_tx_bytes, packet_length, self.baudrate, self.latency_timer_s, self.margin_s
+        )
+        self.packet_timeout = timeout_s * _MS_PER_S
+
+    def getCurrentTime(self) -> float:
+        return time.monotonic() * _MS_PER_S
+
+    def getTimeSinceStart(self) -> float:
+        # The monotonic clock never steps back, so the SDK's wall-clock correction is not needed.
+        return float(self.getCurrentTime() - self.packet_start_time)
+
+    def _deadline_s(self) -> float:
+        return float(self.packet_start_time + self.packet_timeout) / _MS_PER_S
+
+    def _guard(self, operation: Callable[[serial.Serial], _T]) -> _T:
+        """Run a serial operation, turning the port vanishing into PortError and freeing the SDK's busy flag."""
+        try:
+            if self.ser is None or not self.is_open:
+                raise serial.PortNotOpenError()
+            return operation(self.ser)
+        except (serial.SerialException, OSError, termios.error) as exc:
+            # termios.error is not an OSError: pyserial lets it through from tcflush on a hung-up tty.
+            # The SDK sets is_using before I/O and clears it only on its success paths; clear it here or every
+            # later transaction would report COMM_PORT_BUSY.
+            self.is_using = False
+            raise PortError(f"{self.port_name}: {exc}") from exc

@@ -1,0 +1,376 @@
+"""The Dynamixel bus driver, through the real dynamixel-sdk, against the byte-exact emulator on a pty."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Iterator, Mapping
+
+import pytest
+
+from drivers.dynamixel import protocol
+from drivers.dynamixel.bus import FAST_FAILURES_BEFORE_FALLBACK, DynamixelBus
+from drivers.dynamixel.control_table import (
+    CURRENT_UNIT_A,
+    POSITION_UNIT_RAD,
+    PRESENT_BLOCK_SIZE,
+    VELOCITY_UNIT_RAD_S,
+    OperatingMode,
+)
+from drivers.dynamixel.link import parse_fast_sync_reply
+from drivers.dynamixel.settings import MotorsSettings, WinchesSettings
+from drivers.dynamixel.units import PresentValues
+from drivers.errors import (
+    MotorCorruptReply,
+    MotorError,
+    MotorHardwareError,
+    MotorModelError,
+    MotorNoReply,
+    PortError,
+)
+from drivers.fake.motor_plant import MotorCommand, MotorPlant, MotorPresent
+from drivers.fake.xm430 import FakeXM430Bus
+
+pytestmark = pytest.mark.timeout(15)
+
+WHEEL_IDS = (11, 12, 13, 14)
+WINCH_IDS = (21, 22)
+
+
+def settings_for(fake: FakeXM430Bus, **changes: object) -> MotorsSettings:
+    # The emulator shares this process and a possibly loaded CI machine: 10 ms of assumed adapter latency
+    # (timeouts of ~23 ms) keeps scheduling hiccups from passing for faults. Timing tests pass their own.
+    base: dict[str, object] = {"port": fake.path, "latency_timer_s": 0.010}
+    return dataclasses.replace(MotorsSettings(), **(base | changes))  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def fake() -> Iterator[FakeXM430Bus]:
+    with FakeXM430Bus() as bus:
+        yield bus
+
+
+@pytest.fixture
+def bus(fake: FakeXM430Bus) -> Iterator[DynamixelBus]:
+    driver = DynamixelBus(settings_for(fake))
+    driver.open()
+    yield driver
+    driver.close()
+
+
+def cycle(bus: DynamixelBus, velocities: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)) -> None:
+    bus.read()
+    bus.write_wheels(velocities)
+
+
+def settle(bus: DynamixelBus) -> None:
+    """Wait until the emulator has handled everything sent so far: Sync Write has no reply, a read does."""
+    bus.read()
+
+
+def traffic_of_cycles(fake: FakeXM430Bus, bus: DynamixelBus, n: int, period_s: float = 0.0) -> dict[str, int]:
+    """Instructions the emulator received for ``n`` read + write_wheels cycles, plus one settling read."""
+    cycle(bus)  # the first goal write after bring-up also checks the watchdogs
+    settle(bus)
+    fake.counts.reset()
+    for _ in range(n):
+        time.sleep(period_s)
+        cycle(bus, (0.1, 0.1, 0.1, 0.1))
+    settle(bus)
+    return dict(fake.counts())
+
+
+def recover(bus: DynamixelBus, within_s: float = 2.0) -> None:
+    """Cycle until two cycles in a row succeed: stale replies may still be arriving after a fault clears."""
+    deadline = time.monotonic() + within_s
+    while True:
+        try:
+            cycle(bus)
+            cycle(bus)
+            return
+        except MotorError:
+            if time.monotonic() > deadline:
+                raise
+
+
+class FixedPlant(MotorPlant):
+    """Every motor reports the same present values, whatever it is told."""
+
+    def __init__(self, present: Mapping[int, MotorPresent]) -> None:
+        self.present = dict(present)
+
+    def step(self, t_s: float, commands: Mapping[int, MotorCommand]) -> Mapping[int, MotorPresent]:
+        return {i: self.present.get(i, MotorPresent(0.0, 0.0, 0.0)) for i in commands}
+
+
+# --- bring-up -----------------------------------------------------------------------------------------------
+
+
+def test_bring_up_configures_every_motor_then_enables_torque(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    for motor_id in WHEEL_IDS:
+        assert fake.register(motor_id, "operating_mode") == OperatingMode.VELOCITY
+        assert fake.register(motor_id, "return_delay_time") == 0
+        assert fake.register(motor_id, "velocity_limit") == 200  # 4.79 rad/s
+        assert fake.register(motor_id, "bus_watchdog") == 5  # 0.1 s in 20 ms steps
+        assert fake.register(motor_id, "goal_velocity") == 0
+        assert fake.register(motor_id, "torque_enable") == 1
+    for motor_id in WINCH_IDS:
+        assert fake.register(motor_id, "operating_mode") == OperatingMode.EXTENDED_POSITION
+        assert fake.register(motor_id, "return_delay_time") == 0
+        assert fake.register(motor_id, "torque_enable") == 1
+    assert bus.uses_fast_sync_read
+    assert bus.firmware_versions == dict.fromkeys((*WHEEL_IDS, *WINCH_IDS), 46)
+
+
+def test_wrong_model_is_refused_naming_the_motor() -> None:
+    with FakeXM430Bus(model_number=1060) as fake:
+        bus = DynamixelBus(settings_for(fake))
+        with pytest.raises(MotorModelError) as info:
+            bus.open()
+        assert info.value.motor_ids == (11,)
+        assert "1060 found, expected 1020" in str(info.value)
+        assert fake.register(11, "torque_enable") == 0
+        bus.close()  # never opened: harmless
+
+
+def test_motor_with_a_hardware_error_is_reported_at_bring_up(fake: FakeXM430Bus) -> None:
+    fake.faults.set_hardware_error(12, 0x01)
+    bus = DynamixelBus(settings_for(fake))
+    with pytest.raises(MotorHardwareError) as info:
+        bus.open()
+    assert info.value.motor_ids == (12,)
+    assert info.value.names == ("input voltage error",)
+
+
+def test_missing_motor_at_bring_up_is_named(fake: FakeXM430Bus) -> None:
+    fake.faults.silence(22)
+    with pytest.raises(MotorNoReply) as info:
+        DynamixelBus(settings_for(fake)).open()
+    assert info.value.motor_ids == (22,)
+    # The wheels already configured are released again rather than left armed.
+    assert [fake.register(i, "torque_enable") for i in WHEEL_IDS] == [0, 0, 0, 0]
+
+
+# --- the control transaction ----------------------------------------------------------------------------------
+
+
+def test_read_converts_units_and_signs() -> None:
+    plant = FixedPlant(
+        {
+            11: MotorPresent(current_a=0.5, velocity_rad_s=2.0, position_rad=1.0),  # sign -1 wheel
+            13: MotorPresent(current_a=-0.25, velocity_rad_s=-1.0, position_rad=-7.0),  # sign +1 wheel
+            21: MotorPresent(current_a=-0.3, velocity_rad_s=0.5, position_rad=3.0),
+            22: MotorPresent(current_a=0.1, velocity_rad_s=-0.5, position_rad=-5.0),
+        }
+    )
+    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake)) as bus:
+        sample = bus.read()
+    velocity_step = 0.1 * VELOCITY_UNIT_RAD_S  # one 0.229 rpm step at the 0.1 m wheel rim
+    front_left, _, rear_right, _ = sample.wheels
+    assert front_left.velocity_m_s == pytest.approx(-0.2, abs=velocity_step)
+    assert front_left.current_a == pytest.approx(-0.5, abs=CURRENT_UNIT_A)
+    assert rear_right.velocity_m_s == pytest.approx(-0.1, abs=velocity_step)
+    assert rear_right.current_a == pytest.approx(-0.25, abs=CURRENT_UNIT_A)
+    left, right = sample.winches
+    assert left.tendon_length_m == pytest.approx(0.30 + 0.01 * 3.0, abs=0.01 * POSITION_UNIT_RAD)
+    assert left.tendon_rate_m_s == pytest.approx(0.005, abs=0.01 * VELOCITY_UNIT_RAD_S)
+    assert left.current_a == pytest.approx(-0.3, abs=CURRENT_UNIT_A)
+    assert right.tendon_length_m == pytest.approx(0.30 - 0.01 * 5.0, abs=0.01 * POSITION_UNIT_RAD)
+    assert sample.t_s <= time.monotonic()
+
+
+def test_present_block_decodes_signed_fields() -> None:
+    block = (-372).to_bytes(2, "little", signed=True) + (-83).to_bytes(4, "little", signed=True)
+    block += (-1_000_000).to_bytes(4, "little", signed=True)
+    assert len(block) == PRESENT_BLOCK_SIZE
+    assert PresentValues.from_block(block) == PresentValues(current=-372, velocity=-83, position=-1_000_000)
+
+
+def test_write_wheels_lands_as_goal_velocity_with_sign_radius_and_limit(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_wheels([0.2, -0.1, 0.3, 1.0])
+    settle(bus)
+    goals = [fake.register(i, "goal_velocity") for i in WHEEL_IDS]
+    unit = VELOCITY_UNIT_RAD_S
+    # Left wheels turn the other way round; 1 m/s asks for 10 rad/s, beyond the 200-step Velocity Limit.
+    assert goals == [round(-2.0 / unit), round(1.0 / unit), round(3.0 / unit), 200]
+
+
+def test_write_winches_lands_as_goal_position(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_winches([0.35, 0.25])
+    settle(bus)
+    assert fake.register(21, "goal_position") == round(5.0 / POSITION_UNIT_RAD)
+    assert fake.register(22, "goal_position") == round(-5.0 / POSITION_UNIT_RAD)
+
+
+def test_one_read_and_one_sync_write_per_cycle(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    assert traffic_of_cycles(fake, bus, 10) == {"FAST_SYNC_READ": 10 + 1, "SYNC_WRITE": 10}
+    assert bus.counters.retries == 0
+
+
+def test_a_slow_but_steady_loop_pays_no_watchdog_checks(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    # 40 ms between ticks against the 100 ms watchdog: each tick's read feeds it, so nothing can have tripped.
+    assert traffic_of_cycles(fake, bus, 4, period_s=0.04) == {"FAST_SYNC_READ": 4 + 1, "SYNC_WRITE": 4}
+
+
+def test_old_firmware_reads_with_sync_read(fake: FakeXM430Bus) -> None:
+    fake.set_firmware(13, 44)
+    with DynamixelBus(settings_for(fake)) as bus:
+        assert not bus.uses_fast_sync_read
+        assert traffic_of_cycles(fake, bus, 3) == {"SYNC_READ": 3 + 1, "SYNC_WRITE": 3}
+
+
+def test_repeated_fast_read_failures_fall_back_to_sync_read(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    fake.set_firmware(14, 44)  # e.g. a motor swapped without restarting: it now ignores Fast Sync Read
+    for _ in range(FAST_FAILURES_BEFORE_FALLBACK):
+        bus.read()  # every tick still gets its sample, through the Sync Read fallback
+    assert not bus.uses_fast_sync_read
+    assert bus.counters.fast_to_sync_fallbacks == 1
+    assert traffic_of_cycles(fake, bus, 3) == {"SYNC_READ": 3 + 1, "SYNC_WRITE": 3}
+
+
+# --- faults ---------------------------------------------------------------------------------------------------
+
+
+def test_silent_motor_is_named(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    fake.faults.silence(13)
+    with pytest.raises(MotorNoReply) as info:
+        bus.read()
+    assert info.value.motor_ids == (13,)
+    fake.faults.silence(13, silent=False)
+    bus.read()
+
+
+def test_silent_motor_costs_milliseconds_not_the_sdk_default(fake: FakeXM430Bus) -> None:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001)) as bus:
+        cycle(bus)
+        fake.faults.silence(13)
+        start = time.monotonic()
+        with pytest.raises(MotorNoReply) as info:
+            bus.read()
+        elapsed = time.monotonic() - start
+    assert 13 in info.value.motor_ids
+    # 3 Fast Sync Reads, 1 Sync Read and 6 pings, 5 timing out at ~4 ms each; the stock SDK's 34 ms timeouts
+    # would need 170 ms.
+    assert elapsed < 0.1
+
+
+def test_corrupt_reply_is_retried(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    fake.faults.corrupt_crc(12, count=1)
+    bus.read()
+    assert bus.counters.retries == 1
+    assert bus.counters.errors["MotorCorruptReply"] == 1
+
+
+def test_persistent_corruption_names_the_motor(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    fake.faults.corrupt_crc(12, count=1000)
+    with pytest.raises(MotorCorruptReply) as info:
+        bus.read()
+    assert info.value.motor_ids == (12,)
+    fake.faults.clear()
+    recover(bus)
+
+
+def test_late_reply_is_no_reply_then_recovers(fake: FakeXM430Bus) -> None:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.003)) as bus:
+        # Later than the whole read() with its retries and diagnosis (~80 ms here), so no stale byte lands in
+        # it. The emulator holds the whole bus while a reply is late, so every motor looks silent meanwhile.
+        fake.faults.delay_replies(14, 0.3)
+        start = time.monotonic()
+        with pytest.raises(MotorNoReply) as info:
+            bus.read()
+        assert time.monotonic() - start < 0.3
+        assert 14 in info.value.motor_ids
+        fake.faults.clear()
+        recover(bus)  # the late replies arrive meanwhile and are discarded
+
+
+def test_hardware_error_is_reported_by_name_and_cleared_by_reboot(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    fake.faults.set_hardware_error(21, 0x24)
+    with pytest.raises(MotorHardwareError) as info:
+        bus.read()
+    assert info.value.motor_ids == (21,)
+    assert set(info.value.names) == {"overheating error", "overload error"}
+    health = {h.motor_id: h for h in bus.health()}
+    assert set(health[21].hardware_error) == {"overheating error", "overload error"}
+    assert health[21].name == "winch.left"
+    assert health[11].hardware_error == ()
+    assert health[11].input_voltage_v == pytest.approx(12.0)
+    bus.reboot(21)
+    assert fake.register(21, "hardware_error_status") == 0
+    assert fake.register(21, "torque_enable") == 1
+    assert fake.register(21, "operating_mode") == OperatingMode.EXTENDED_POSITION
+    bus.read()
+
+
+def test_tripped_bus_watchdog_is_rearmed(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    rearmed_before = bus.counters.watchdog_rearms
+    time.sleep(0.25)  # the bus goes quiet past the 0.1 s watchdog: the wheels stop and lock their goals
+    assert fake.register(11, "bus_watchdog") == -1
+    cycle(bus, (0.2, 0.2, 0.2, 0.2))
+    settle(bus)
+    assert [fake.register(i, "bus_watchdog") for i in WHEEL_IDS] == [5, 5, 5, 5]
+    assert fake.register(14, "goal_velocity") == round(2.0 / VELOCITY_UNIT_RAD_S)
+    assert bus.counters.watchdog_rearms - rearmed_before == 4
+
+
+def test_vanished_port_is_a_port_error_without_hanging(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    fake.faults.disconnect()
+    start = time.monotonic()
+    with pytest.raises(PortError):
+        cycle(bus)
+    assert time.monotonic() - start < 1.0
+    bus.close()  # logs instead of raising
+    bus.close()
+
+
+def test_calls_on_a_closed_bus_are_port_errors(fake: FakeXM430Bus) -> None:
+    bus = DynamixelBus(settings_for(fake))
+    with pytest.raises(PortError, match="not open"):
+        bus.read()
+
+
+# --- close ----------------------------------------------------------------------------------------------------
+
+
+def test_close_stops_and_releases_wheels_and_keeps_winch_torque(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_wheels([0.2, 0.2, 0.2, 0.2])
+    bus.close()
+    assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [0, 0, 0, 0]
+    assert [fake.register(i, "torque_enable") for i in WHEEL_IDS] == [0, 0, 0, 0]
+    assert [fake.register(i, "torque_enable") for i in WINCH_IDS] == [1, 1]
+    bus.close()
+
+
+def test_close_releases_winches_when_configured(fake: FakeXM430Bus) -> None:
+    winches = dataclasses.replace(WinchesSettings(), keep_torque_on_close=False)
+    with DynamixelBus(settings_for(fake, winches=winches)):
+        pass
+    assert [fake.register(i, "torque_enable") for i in (*WHEEL_IDS, *WINCH_IDS)] == [0] * 6
+
+
+# --- the Fast Sync Read parser, cross-checked with the emulator's codec ---------------------------------------
+
+
+def test_fast_reply_parser_locates_the_first_missing_or_damaged_segment() -> None:
+    ids = [11, 12, 13]
+    data = {i: bytes(range(i, i + PRESENT_BLOCK_SIZE)) for i in ids}
+    crc = lambda acc, chunk, n: protocol.crc16(bytes(chunk[:n]), acc)  # noqa: E731
+    full = protocol.build_fast_read_reply([protocol.FastReplyEntry(i, 0, data[i]) for i in ids])
+    replies, defect = parse_fast_sync_reply(list(full), ids, PRESENT_BLOCK_SIZE, crc)
+    assert defect is None
+    assert {i: r.data for i, r in replies.items()} == data
+
+    without_12 = protocol.build_fast_read_reply([protocol.FastReplyEntry(i, 0, data[i]) for i in (11, 13)], 43)
+    _, defect = parse_fast_sync_reply(list(without_12), ids, PRESENT_BLOCK_SIZE, crc)
+    assert defect is not None and (defect.index, defect.missing) == (1, True)
+
+    damaged = bytearray(full)
+    damaged[8 + 14 + 5] ^= 0xFF  # a data byte of motor 12
+    _, defect = parse_fast_sync_reply(list(damaged), ids, PRESENT_BLOCK_SIZE, crc)
+    assert defect is not None and (defect.index, defect.missing) == (1, False)
+
+    _, defect = parse_fast_sync_reply(list(full[:30]), ids, PRESENT_BLOCK_SIZE, crc)
+    assert defect is not None and (defect.index, defect.missing) == (1, True)
