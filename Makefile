@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench venv clean
+.PHONY: run test lint typecheck bench venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,12 @@ test: lint typecheck
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
+
+# On the robot (root): stable /dev/dynamixel and /dev/imu names, and the FTDI latency timer at 1 ms.
+install-udev:
+	install -m 0644 systemd/99-goat-serial.rules /etc/udev/rules.d/99-goat-serial.rules
+	udevadm control --reload-rules
+	udevadm trigger --subsystem-match=tty
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

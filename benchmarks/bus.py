@@ -20,9 +20,9 @@ from dynamixel_sdk import PortHandler
 
 from drivers.dynamixel.bus import DynamixelBus
 from drivers.dynamixel.control_table import PRESENT_BLOCK_SIZE, REGISTERS
-from drivers.dynamixel.port import BITS_PER_BYTE
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.process import fake_in_subprocess
+from drivers.wire import wire_time_s
 
 BAUDRATE = 1_000_000
 CYCLES = 500
@@ -44,7 +44,7 @@ def wire_floor_s(baudrate: int = BAUDRATE) -> float:
     request = _PACKET_OVERHEAD + _SYNC_PARAMS + MOTORS
     reply = _FAST_REPLY_HEAD + MOTORS * (PRESENT_BLOCK_SIZE + _FAST_SEGMENT_OVERHEAD)
     sync_write = _PACKET_OVERHEAD + _SYNC_PARAMS + WHEELS * (1 + REGISTERS["goal_velocity"].size)
-    return (request + reply + sync_write) * BITS_PER_BYTE / baudrate
+    return wire_time_s(request + reply + sync_write, baudrate)
 
 
 BLOCK_CYCLES = 25

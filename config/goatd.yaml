@@ -2,13 +2,14 @@
 # Units are SI throughout (m, s, rad, A); motor units exist only inside the drivers.
 # Check a file with:  goatd check-config config/goatd.yaml   (prints the resolved config, or every problem)
 
-robot:
+robot:                         # who this robot is
   id: goat-01                  # robot name; Zenoh keys are goat/<id>/... (letters, digits, '-' and '_')
 
 motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 motors)
   port: /dev/dynamixel         # serial device; systemd/99-goat-serial.rules makes this symlink for the U2D2
   baudrate: 1000000            # bit/s; every motor must already be set to it (SDK accepts 9600 ... 4000000)
   latency_timer_s: 0.001       # s; USB-serial latency timer (udev sets the FTDI's to 1 ms); sizes reply timeouts
+  reply_margin_s: 0.004        # s; slack on each reply timeout for host scheduling jitter (0-0.05; SDK stock: 2 ms + 32 ms)
   retries: 2                   # extra attempts of a failed read within one control tick
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
@@ -16,9 +17,9 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
     radius_m: 0.10             # m; wheel radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
     velocity_limit_rad_s: 4.79 # rad/s; Velocity Limit written at bring-up (4.79 rad/s = 200 x 0.229 rpm)
     front_left:  {id: 11, sign: -1}   # Dynamixel ID; sign +1/-1 turns the motor's positive direction into forward
-    rear_left:   {id: 12, sign: -1}
-    rear_right:  {id: 13, sign: 1}
-    front_right: {id: 14, sign: 1}
+    rear_left:   {id: 12, sign: -1}   # left wheels turn the other way to drive forward
+    rear_right:  {id: 13, sign: 1}    # Dynamixel ID and direction sign, as above
+    front_right: {id: 14, sign: 1}    # the paper's "malfunctioning" wheel in the broken-wheel experiment
   winches:                     # two winch motors, extended-position mode; they morph the frame
     spool_radius_m: 0.01       # m; radius of the spool the tendon winds on
     keep_torque_on_close: true # keep winch torque when goatd stops (false lets the frame spring back)
@@ -28,10 +29,10 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
       zero_position_rad: 0.0   # rad; calibrated multi-turn angle at which the tendon has zero_length_m
       zero_length_m: 0.30      # m; tendon length at that angle
     right:                     # right winch
-      id: 22
-      sign: 1
-      zero_position_rad: 0.0
-      zero_length_m: 0.30
+      id: 22                   # Dynamixel ID
+      sign: 1                  # +1/-1: turns the motor's positive direction into paying tendon out
+      zero_position_rad: 0.0   # rad; calibrated multi-turn angle at which the tendon has zero_length_m
+      zero_length_m: 0.30      # m; tendon length at that angle
 
 imu:                           # the payload IMU: an Xsens MTi over Xbus (MTData2)
   port: /dev/imu               # serial device; systemd/99-goat-serial.rules makes this symlink

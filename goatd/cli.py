@@ -1,8 +1,9 @@
 """The ``goatd`` console script: argument parsing and dispatch only.
 
 Each subcommand lives in its own module under ``goatd.commands`` exposing ``add_arguments(parser)`` and
-``run(args) -> int``; modules are imported only when their command runs, so ``goatd check-config`` never pays
-for importing torch or zenoh.
+``run(args) -> int``. Building the parser imports every command module, so each keeps its heavy imports (torch,
+zenoh, the drivers' serial stacks) inside ``run``: ``goatd check-config`` never pays for them
+(tests/test_cli.py checks it).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from goatd import __version__
-from goatd.errors import GoatdError
+from goatd.errors import ConfigError, GoatdError
 
 # (words on the command line, module under goatd.commands, one-line help)
 COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
@@ -49,6 +50,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args._run(args)
+    except ConfigError as exc:
+        print(f"goatd: {exc}", file=sys.stderr)
+        return 2  # bad input, as for argparse's usage errors
     except GoatdError as exc:
         print(f"goatd: {exc}", file=sys.stderr)
         return 1

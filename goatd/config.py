@@ -67,14 +67,17 @@ def loads(text: str, *, source: str = "<string>") -> Config:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(source, [f"{source}: not valid YAML{where}: {problem}"]) from exc
-    if data is None:
-        data = {}
+    return section(Config, {} if data is None else data, source=source)
+
+
+def section(cls: type[T], data: Any, *, source: str) -> T:
+    """Validate plain data into one section exactly as the file loader does (tools building settings from flags)."""
     problems: list[str] = []
-    config = _build(Config, data, "", source, problems)
+    built = _build(cls, data, "", source, problems)
     if problems:
         raise ConfigError(source, problems)
-    assert config is not None
-    return config
+    assert built is not None
+    return built
 
 
 def to_dict(value: Any) -> Any:

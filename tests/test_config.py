@@ -35,6 +35,12 @@ def test_default_file_loads_and_states_every_key() -> None:
     assert yaml.safe_load(DEFAULT.read_text()) == config.to_dict(resolved)
 
 
+def test_every_line_of_the_default_file_explains_itself() -> None:
+    for number, line in enumerate(DEFAULT.read_text().splitlines(), start=1):
+        if ":" in line.split("#")[0]:
+            assert "#" in line, f"config/goatd.yaml:{number} sets a key without saying its unit and meaning"
+
+
 def test_every_key_is_documented_in_the_schema() -> None:
     for path, _type, _unit, doc in config.describe():
         assert doc, f"{path} has no meaning documented"

@@ -285,6 +285,64 @@ def test_late_reply_is_no_reply_then_recovers(fake: FakeXM430Bus) -> None:
         recover(bus)  # the late replies arrive meanwhile and are discarded
 
 
+class SteppedPlant(MotorPlant):
+    """Winch 21 stands where the test last put it, so a read shows which cycle its reply belongs to; setting
+    ``stall_s`` holds the serving thread once, as a descheduled (or GIL-starved) emulator thread would be."""
+
+    def __init__(self) -> None:
+        self.position_rad = 0.0
+        self.stall_s = 0.0
+
+    def step(self, t_s: float, commands: Mapping[int, MotorCommand]) -> Mapping[int, MotorPresent]:
+        stall_s, self.stall_s = self.stall_s, 0.0
+        time.sleep(stall_s)
+        return {i: MotorPresent(0.0, 0.0, self.position_rad if i == 21 else 0.0) for i in commands}
+
+
+def test_reads_resynchronise_by_themselves_after_late_replies_and_a_stalled_emulator() -> None:
+    """Late replies land amid later requests, then the emulator stalls; once the faults are gone every read must
+    come back clean and current (a driver one reply behind would read the previous cycle's position) within a
+    few cycles, and the emulator must not have seen the bus go silent while the loop kept its period."""
+    plant = SteppedPlant()
+    period_s, cycles, recovery_cycles = 0.03, 45, 4
+    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake)) as bus:
+        cycle(bus)  # the first goal write after bring-up checks (and may re-arm) the watchdogs
+        rearms = bus.counters.watchdog_rearms
+        faulty = set(range(8, 14))  # replies 50 ms late: past every deadline, they arrive during later requests
+        stall_at = 24  # the emulator thread is held up 80 ms once
+        outcome: list[bool] = []
+        longest_gap_s, last_sent_s = 0.0, time.monotonic()
+        for k in range(cycles):
+            for motor_id in (*WHEEL_IDS, *WINCH_IDS):
+                fake.faults.delay_replies(motor_id, 0.05 if k in faulty else 0.0)
+            plant.stall_s = 0.08 if k == stall_at else 0.0
+            plant.position_rad = 0.01 * k
+            start = time.monotonic()
+            longest_gap_s = max(longest_gap_s, start - last_sent_s)
+            try:
+                sample = bus.read()
+            except MotorError:
+                outcome.append(False)
+            else:
+                # A reply to an earlier request would show an earlier cycle's position.
+                winch = bus.settings.winches
+                expected_m = winch.left.zero_length_m + winch.spool_radius_m * plant.position_rad
+                outcome.append(abs(sample.winches[0].tendon_length_m - expected_m) < 1e-4)
+            bus.write_wheels((0.0, 0.0, 0.0, 0.0))
+            last_sent_s = time.monotonic()
+            time.sleep(max(0.0, start + period_s - time.monotonic()))
+        settle(bus)
+        tripped = [i for i in WHEEL_IDS if fake.register(i, "bus_watchdog") == -1]
+    assert not all(outcome[k] for k in faulty), "the late replies should have failed some reads"
+    for fault_end in (max(faulty) + 1, stall_at + 1):
+        clean_from = fault_end + recovery_cycles
+        window = outcome[clean_from : clean_from + 6]
+        assert all(window), f"reads after cycle {clean_from}: {outcome[fault_end : clean_from + 6]}"
+    assert all(outcome[stall_at + 1 + recovery_cycles :])
+    if longest_gap_s < 0.5 * bus.settings.bus_watchdog_s:  # a loop held up by the machine may trip it for real
+        assert not tripped and bus.counters.watchdog_rearms == rearms
+
+
 def test_hardware_error_is_reported_by_name_and_cleared_by_reboot(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
     fake.faults.set_hardware_error(21, 0x24)
     with pytest.raises(MotorHardwareError) as info:

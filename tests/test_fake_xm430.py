@@ -8,7 +8,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import dynamixel_sdk.port_handler
@@ -28,7 +28,7 @@ from dynamixel_sdk import (
 
 from drivers.dynamixel import protocol
 from drivers.dynamixel.control_table import PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE, REGISTERS, OperatingMode
-from drivers.fake.motor_plant import FirstOrderPlant, MotorCommand
+from drivers.fake.motor_plant import FirstOrderPlant, MotorCommand, MotorPresent
 from drivers.fake.xm430 import FakeXM430Bus
 
 IDS = (11, 12, 13, 14, 21, 22)
@@ -125,17 +125,23 @@ def test_write_rules(sdk: Sdk, bus: FakeXM430Bus) -> None:
     assert bus.register(11, "return_delay_time") == 0
 
 
-def test_malformed_and_unknown_instructions_get_instruction_error(sdk: Sdk) -> None:
-    port = sdk.port
-    port.ser.write(protocol.build_instruction(11, 0x02, b"\x84\x00\x04"))  # Read with 3 parameters
-    port.ser.write(protocol.build_instruction(11, 0x30))  # no such instruction
+def raw_exchange(port: PortHandler, frame: bytes, replies: int = 1, within_s: float = 1.0) -> list[protocol.Packet]:
+    """Send one raw frame and collect up to ``replies`` status packets (fewer if none come within the time)."""
+    port.ser.write(frame)
     parser = protocol.PacketParser()
     got: list[protocol.Packet] = []
-    deadline = time.monotonic() + 1.0
-    while len(got) < 2 and time.monotonic() < deadline:
+    deadline = time.monotonic() + within_s
+    while len(got) < replies and time.monotonic() < deadline:
         select.select([port.ser.fileno()], [], [], 0.05)
         got += [p for p in parser.feed(port.ser.read(4096)) if isinstance(p, protocol.Packet)]
-    assert [(p.packet_id, p.error) for p in got] == [(11, 2), (11, 2)]
+    return got
+
+
+def test_malformed_and_unknown_instructions_get_instruction_error(sdk: Sdk) -> None:
+    # One at a time, as a half-duplex host sends: a request followed at once by another is not answered.
+    read_with_3_parameters = raw_exchange(sdk.port, protocol.build_instruction(11, 0x02, b"\x84\x00\x04"))
+    no_such_instruction = raw_exchange(sdk.port, protocol.build_instruction(11, 0x30))
+    assert [(p.packet_id, p.error) for p in read_with_3_parameters + no_such_instruction] == [(11, 2), (11, 2)]
 
 
 def test_broadcast_write_reaches_every_motor_without_status(sdk: Sdk, bus: FakeXM430Bus) -> None:
@@ -275,6 +281,49 @@ def test_late_replies(sdk: Sdk, bus: FakeXM430Bus) -> None:
     assert sdk.ph.ping(sdk.port, 14)[1] == COMM_SUCCESS
 
 
+class StallingPlant(FirstOrderPlant):
+    """A plant whose next step blocks the serving thread once, as a descheduled or GIL-starved thread would."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stall_s = 0.0
+
+    def step(self, t_s: float, commands: Mapping[int, MotorCommand]) -> Mapping[int, MotorPresent]:
+        stall_s, self.stall_s = self.stall_s, 0.0
+        time.sleep(stall_s)
+        return super().step(t_s, commands)
+
+
+def test_a_stalled_emulator_answers_only_the_newest_request_and_trips_no_watchdog() -> None:
+    # The client keeps sending every 80 ms while the serving thread is held up 450 ms: a real motor would have
+    # answered each request in time and fed its 200 ms watchdog all along.
+    plant = StallingPlant()
+    with FakeXM430Bus(IDS, plant=plant) as bus:
+        port = PortHandler(bus.path)
+        assert port.openPort()
+        try:
+            sdk = Sdk(port, PacketHandler(2.0))
+            torque_on_velocity_mode(sdk, 11)
+            assert sdk.ph.write1ByteTxRx(port, 11, addr("bus_watchdog"), 10) == (0, 0)
+            pings = [protocol.build_instruction(motor_id, 0x01) for motor_id in IDS]
+            plant.stall_s = 0.45
+            port.ser.write(pings[0])  # stalls the thread while it works out the answer
+            for frame in pings[1:]:
+                time.sleep(0.08)
+                port.ser.write(frame)
+            got = raw_exchange(port, b"", replies=2, within_s=1.0)
+            time.sleep(0.05)  # a third reply, were one coming, would be here by now
+            extra = port.ser.read(4096)
+        finally:
+            port.closePort()
+        # The first was being answered when the stall hit; of those queued behind it only the newest is answered,
+        # so the client is not left reading answers to requests it gave up on.
+        assert [p.packet_id for p in got] == [IDS[0], IDS[-1]]
+        assert extra == b""
+        assert bus.counts.superseded == len(IDS) - 2
+        assert bus.register(11, "bus_watchdog") == 10
+
+
 def test_hardware_error_alert_bit_and_reboot(sdk: Sdk, bus: FakeXM430Bus) -> None:
     torque_on_velocity_mode(sdk, 21)
     bus.faults.set_hardware_error(21, 0x20)  # overload
@@ -349,8 +398,17 @@ def test_first_order_plant_in_si() -> None:
         present = plant.step(0.01 * k, {1: command})[1]
     assert present.position_rad == pytest.approx(6.0, abs=1e-3)
     assert present.velocity_rad_s == pytest.approx(0.0, abs=1e-2)
+    # Settled means exactly on target: an exponential approach left to itself sinks into subnormal floats
+    # (slower arithmetic on every later substep, for ever).
+    plant.step(10.0, {1: command})
+    assert plant.step(20.0, {1: command})[1] == MotorPresent(0.0, 0.0, 6.0)
+    stop = MotorCommand(OperatingMode.VELOCITY, True, 0.0, 0.0, 0.0, 4.79)
+    plant.step(20.5, {1: MotorCommand(OperatingMode.VELOCITY, True, 3.0, 0.0, 0.0, 4.79)})
+    for k in range(1, 41):
+        present = plant.step(20.5 + 0.5 * k, {1: stop})[1]
+    assert present.velocity_rad_s == 0.0 and present.current_a == 0.0
     spin = MotorCommand(OperatingMode.VELOCITY, True, 100.0, 0.0, 0.0, 100.0)
-    assert plant.step(10.0, {1: spin})[1].velocity_rad_s == pytest.approx(46.0 * 2 * 3.14159265 / 60, rel=1e-3)
+    assert plant.step(50.0, {1: spin})[1].velocity_rad_s == pytest.approx(46.0 * 2 * 3.14159265 / 60, rel=1e-3)
 
 
 # --- command line -------------------------------------------------------------------------------------------

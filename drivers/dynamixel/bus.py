@@ -10,8 +10,12 @@ Failure handling, all bounded:
 
 * a failed read is retried ``settings.retries`` times; then, in Fast Sync Read mode, one Sync Read is tried
   (repeated fast-only failures switch the bus to Sync Read for good); then every motor is pinged once so the
-  error names the silent ones. Each attempt waits at most its reply's wire time + 2 latency-timer periods + a
-  margin (:mod:`drivers.dynamixel.port`), about 3-4 ms at 1 Mbit/s with a 1 ms latency timer;
+  error names the silent ones. Each attempt waits at most its reply's wire time + 2 latency-timer periods +
+  ``settings.reply_margin_s`` (:mod:`drivers.dynamixel.port`), about 7-8 ms at 1 Mbit/s with a 1 ms latency
+  timer and the default 4 ms margin;
+* after a lost or garbled reply the link resynchronises before its next request (flush, then wait for a quiet
+  line: :meth:`~drivers.dynamixel.link.MotorLink.transaction`), so a late reply is never taken for a newer
+  one and normal reads resume by themselves as soon as the motors answer again;
 * a reply carrying the hardware-alert bit makes the driver read Hardware Error Status and raise
   :class:`~drivers.errors.MotorHardwareError` (the alert is not a failed read: register 70 stays readable);
 * a tripped Bus Watchdog (wheels stopped and goal writes refused after a silence on the bus) is looked for after
@@ -94,6 +98,7 @@ class DynamixelBus(MotorBus):
             settings.port,
             settings.baudrate,
             latency_timer_s=settings.latency_timer_s,
+            reply_margin_s=settings.reply_margin_s,
             port_handler_factory=port_handler_factory,
             counters=self.counters,
         )

@@ -6,6 +6,7 @@ The driver and the emulator both read these tables; neither hard-codes an addres
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Final
@@ -159,9 +160,9 @@ BAUD_RATE_CODES: Final[dict[int, int]] = {
 
 # Unit conversions (XM430-W350 e-Manual).
 CURRENT_UNIT_A: Final = 2.69e-3
-VELOCITY_UNIT_RAD_S: Final = 0.229 * 2.0 * 3.141592653589793 / 60.0
+VELOCITY_UNIT_RAD_S: Final = 0.229 * 2.0 * math.pi / 60.0
 PULSES_PER_REV: Final = 4096
-POSITION_UNIT_RAD: Final = 2.0 * 3.141592653589793 / PULSES_PER_REV
+POSITION_UNIT_RAD: Final = 2.0 * math.pi / PULSES_PER_REV
 VOLTAGE_UNIT_V: Final = 0.1
 BUS_WATCHDOG_UNIT_S: Final = 0.020
 RETURN_DELAY_UNIT_S: Final = 2e-6

@@ -65,7 +65,8 @@ _FAST_FIRST_SEGMENT = 8
 _SEGMENT_OVERHEAD = 4
 """Each Fast Sync Read segment carries ERR, ID, data and a 2-byte CRC."""
 _MAX_DISCARD_S = 0.020
-"""Longest wait for a quiet line after a failed transaction (a babbling bus must not stall the tick)."""
+"""Longest wait for a quiet line after a failed transaction (a babbling bus must not stall the tick); at least
+three quiet periods where those are long (a 16 ms latency timer)."""
 _DISCARD_CHUNK = 1024
 
 
@@ -156,17 +157,24 @@ class MotorLink:
         baudrate: int,
         *,
         latency_timer_s: float = 0.001,
+        reply_margin_s: float = DEFAULT_MARGIN_S,
         port_handler_factory: PortHandlerFactory | None = None,
         counters: BusCounters | None = None,
     ) -> None:
+        """``reply_margin_s``: slack on every reply deadline for the host's scheduling jitter (see
+        :mod:`drivers.dynamixel.port`); it also sizes the quiet line awaited after a failed transaction."""
         self.port_name = port_name
         self.baudrate = baudrate
-        factory = port_handler_factory or (lambda path: LowLatencyPortHandler(path, latency_timer_s=latency_timer_s))
+        factory = port_handler_factory or (
+            lambda path: LowLatencyPortHandler(path, latency_timer_s=latency_timer_s, margin_s=reply_margin_s)
+        )
         self.port: Any = factory(port_name)
         self.packet_handler: Any = PacketHandler(PROTOCOL_VERSION)
         self.counters = counters if counters is not None else BusCounters()
         # A reply that missed its deadline may still be on its way; this long without a byte means it is not.
-        self._quiet_s = 2.0 * latency_timer_s + DEFAULT_MARGIN_S
+        # Same slack as a reply: a motor whose reply we just gave up on is late by up to that much.
+        self._quiet_s = 2.0 * latency_timer_s + reply_margin_s
+        self._max_discard_s = max(_MAX_DISCARD_S, 3.0 * self._quiet_s)
         self._reply_may_be_late = False
         self.last_transaction_s = time.monotonic()
         """``time.monotonic()`` when the latest instruction packet went out (the motors' watchdogs count from it)."""
@@ -312,18 +320,27 @@ class MotorLink:
             raise
 
     def _discard_late_replies(self) -> None:
-        """Wait for the line to go quiet and drop what arrives meanwhile (bounded).
+        """Resynchronise after a failed transaction: drop what is buffered, then wait for the line to go quiet,
+        dropping what arrives meanwhile (bounded), so the next request's reply is the first thing read.
 
         Protocol 2.0 has no sequence numbers: a late reply to a failed request, landing after the next request
-        is sent, would be taken for that request's reply (a firmware version read as a hardware error).
+        is sent, would be taken for that request's reply (a firmware version read as a hardware error), and
+        every later reply would then be one behind. Done before the next transaction rather than after the
+        failure, so that a failing read reports without waiting and a tick with no next transaction pays nothing.
         """
         self._reply_may_be_late = False
-        give_up_s = time.monotonic() + _MAX_DISCARD_S
+        give_up_s = time.monotonic() + self._max_discard_s
         quiet_ms = self._quiet_s * 1000.0
+        self.port.clearPort()
         self.port.setPacketTimeoutMillis(quiet_ms)
+        dropped = 0
         while not self.port.isPacketTimeout() and time.monotonic() < give_up_s:
-            if self.port.readPort(_DISCARD_CHUNK):
+            chunk = self.port.readPort(_DISCARD_CHUNK)
+            if chunk:
+                dropped += len(chunk)
                 self.port.setPacketTimeoutMillis(quiet_ms)
+        if dropped:
+            log.debug("%s: dropped %d late bytes before the next request", self.port_name, dropped)
 
     @contextmanager
     def _sdk_guard(self, motor_ids: int | Sequence[int], what: str) -> Iterator[None]:

@@ -11,7 +11,10 @@ Its deadlines also assume the FTDI default 16 ms latency timer and use the wall 
 * time comes from ``time.monotonic()``;
 * a reply's deadline is the wire time of the instruction just sent plus the reply, plus two latency-timer
   periods (a USB-serial adapter may deliver a reply in two USB transfers, each held up to one period), plus a
-  small margin.
+  margin for the host's scheduling jitter (``motors.reply_margin_s``);
+* a deadline the host slept through is not taken as silence: when this thread wakes up past it by more than the
+  margin with nothing received (the process was not scheduled, and neither perhaps was the USB completion or
+  an in-process emulator), it listens for one more margin before the SDK may call the reply missing.
 
 Like the SDK it has no locking: one thread owns the port (see :mod:`drivers.dynamixel.bus`).
 """
@@ -38,8 +41,10 @@ _T = TypeVar("_T")
 BITS_PER_BYTE = 10
 """Start bit, 8 data bits, stop bit."""
 
-DEFAULT_MARGIN_S = 0.001
-"""Slack for the motor's own processing time and the host's scheduling jitter."""
+DEFAULT_MARGIN_S = 0.004
+"""Slack for the motor's own processing time and the host's scheduling jitter: a few ms of jitter is normal for
+CPython on a Raspberry Pi 5 under load. With it a missing reply costs ~7 ms at 1 Mbit/s and a 1 ms latency
+timer, still a fifth of the stock SDK's 34 ms."""
 
 # dynamixel-sdk keeps time in milliseconds; these constants make the unit visible at each conversion.
 _MS_PER_S = 1000.0
@@ -72,6 +77,8 @@ class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is un
         self.margin_s = margin_s
         self._last_tx_bytes = 0
         self._poller: select.poll | None = None
+        self._grace_given = False
+        """Whether the current deadline has already been extended once for a host stall (reset per deadline)."""
 
     # --- opening and closing --------------------------------------------------------------------------------
 
@@ -125,11 +132,28 @@ class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is un
         return self._guard(lambda ser: ser.in_waiting)
 
     def _wait_and_read(self, ser: serial.Serial, length: int) -> bytes:
-        remaining_s = self._deadline_s() - time.monotonic()
-        if remaining_s > 0 and ser.in_waiting == 0 and self._poller is not None:
+        deadline_s = self._deadline_s()
+        remaining_s = deadline_s - time.monotonic()
+        if remaining_s > 0 and ser.in_waiting == 0:
+            self._poll(remaining_s)
+        data = ser.read(length)
+        if data or self._grace_given:
+            return data
+        overslept_s = time.monotonic() - deadline_s
+        if overslept_s > self.margin_s:
+            # The host was not running for much of the reply window, so the silence proves nothing; on a real
+            # adapter a reply that came meanwhile is already buffered, and this costs one margin at most.
+            self._grace_given = True
+            self.packet_timeout += (overslept_s + self.margin_s) * _MS_PER_S
+            log.debug("%s: woke %.1f ms past a reply deadline; listening once more", self.port_name, overslept_s * 1e3)
+            self._poll(self.margin_s)
+            data = ser.read(length)
+        return data
+
+    def _poll(self, timeout_s: float) -> None:
+        if self._poller is not None:
             # poll() takes whole milliseconds; round up so it never wakes just before the deadline and spins.
-            self._poller.poll(math.ceil(remaining_s * _MS_PER_S))
-        return ser.read(length)
+            self._poller.poll(math.ceil(timeout_s * _MS_PER_S))
 
     # --- deadlines (the SDK's interface is in milliseconds) -------------------------------------------------
 
@@ -139,6 +163,12 @@ class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is un
             self._last_tx_bytes, packet_length, self.baudrate, self.latency_timer_s, self.margin_s
         )
         self.packet_timeout = timeout_s * _MS_PER_S
+        self._grace_given = False
+
+    def setPacketTimeoutMillis(self, msec: float) -> None:
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = msec
+        self._grace_given = False
 
     def getCurrentTime(self) -> float:
         return time.monotonic() * _MS_PER_S

@@ -75,6 +75,13 @@ class MotorsSettings:
         ge=0.0,
         le=0.016,
     )
+    reply_margin_s: float = setting(
+        0.004,
+        unit="s",
+        doc="slack on every reply timeout for the host's scheduling jitter (a few ms on a Pi 5 under load)",
+        ge=0.0,
+        le=0.05,
+    )
     retries: int = setting(2, doc="extra attempts of a failed read within one control tick", ge=0, le=10)
     bus_watchdog_s: float = setting(
         0.1,

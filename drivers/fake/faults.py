@@ -97,6 +97,7 @@ class InstructionCounter:
         self._lock = threading.Lock()
         self._counts: Counter[str] = Counter()
         self._frame_errors = 0
+        self._superseded = 0
 
     def __call__(self) -> Counter[str]:
         """A snapshot of the counts."""
@@ -109,6 +110,13 @@ class InstructionCounter:
         with self._lock:
             return self._frame_errors
 
+    @property
+    def superseded(self) -> int:
+        """Requests carried out but not answered because the client had already sent the next instruction
+        (the serving thread was late; see :mod:`drivers.fake.xm430`)."""
+        with self._lock:
+            return self._superseded
+
     def add(self, instruction: int) -> None:
         name = _INSTRUCTION_NAMES.get(instruction, f"0x{instruction:02X}")
         with self._lock:
@@ -118,7 +126,12 @@ class InstructionCounter:
         with self._lock:
             self._frame_errors += 1
 
+    def add_superseded(self) -> None:
+        with self._lock:
+            self._superseded += 1
+
     def reset(self) -> None:
         with self._lock:
             self._counts.clear()
             self._frame_errors = 0
+            self._superseded = 0

@@ -57,6 +57,14 @@ XM430_W350_STALL_TORQUE_NM = 4.1
 XM430_W350_STALL_CURRENT_A = 2.3
 XM430_W350_NO_LOAD_SPEED_RAD_S = 46.0 * 2.0 * math.pi / 60.0
 
+SETTLED_VELOCITY_RAD_S = 1e-9
+"""Below this distance from its target a decaying velocity is taken to have arrived. An exponential approach
+never gets there in floating point: it sinks into subnormal numbers (about 14 s after a wheel stops, with a
+20 ms lag), where every later substep costs more, for ever. Far below what the 0.229 rpm unit can show."""
+SETTLED_POSITION_RAD = 1e-12
+"""The same for the position loop: closer than this to its goal, a motor is on it (the 4096-per-turn unit is
+1.5e-3 rad)."""
+
 
 @dataclass(slots=True)
 class _State:
@@ -123,7 +131,7 @@ class FirstOrderPlant(MotorPlant):
         v0 = state.velocity_rad_s
         mode = command.operating_mode
         if not command.torque_enabled or mode == OperatingMode.PWM:
-            v1 = v0 * math.exp(-dt_s / self.coast_time_constant_s)
+            v1 = _settle(v0 * math.exp(-dt_s / self.coast_time_constant_s), 0.0)
             state.position_rad += 0.5 * (v0 + v1) * dt_s
             state.velocity_rad_s, state.current_a = v1, 0.0
             return
@@ -131,7 +139,7 @@ class FirstOrderPlant(MotorPlant):
         if mode == OperatingMode.CURRENT:
             torque_nm = self.torque_constant_nm_per_a * command.goal_current_a
             accel = (torque_nm - self.viscous_friction_nm_s_per_rad * v0) / self.inertia_kg_m2
-            v1 = _clamp(v0 + accel * dt_s, self.no_load_speed_rad_s)
+            v1 = _settle(_clamp(v0 + accel * dt_s, self.no_load_speed_rad_s), 0.0)
             state.position_rad += 0.5 * (v0 + v1) * dt_s
         elif mode == OperatingMode.VELOCITY:
             v1 = self._lag(v0, _clamp(command.goal_velocity_rad_s, v_max), dt_s)
@@ -140,7 +148,10 @@ class FirstOrderPlant(MotorPlant):
             error_rad = command.goal_position_rad - state.position_rad
             v1 = self._lag(v0, _clamp(self.position_gain_per_s * error_rad, v_max), dt_s)
             travel_rad = 0.5 * (v0 + v1) * dt_s
-            if abs(travel_rad) >= abs(error_rad) and travel_rad * error_rad >= 0.0:
+            if abs(error_rad) < SETTLED_POSITION_RAD and abs(v1) < SETTLED_VELOCITY_RAD_S:
+                # On the goal and all but still: stop there, or the approach decays into subnormal numbers.
+                travel_rad, v1 = error_rad, 0.0
+            elif abs(travel_rad) >= abs(error_rad) and travel_rad * error_rad >= 0.0:
                 # Landing on the goal within this step: stop there rather than oscillate about it.
                 travel_rad, v1 = error_rad, 0.0
             state.position_rad += travel_rad
@@ -150,7 +161,12 @@ class FirstOrderPlant(MotorPlant):
         state.current_a = _clamp(torque_nm / self.torque_constant_nm_per_a, self.stall_current_a)
 
     def _lag(self, v0: float, goal: float, dt_s: float) -> float:
-        return goal + (v0 - goal) * math.exp(-dt_s / self.velocity_time_constant_s)
+        return _settle(goal + (v0 - goal) * math.exp(-dt_s / self.velocity_time_constant_s), goal)
+
+
+def _settle(velocity_rad_s: float, target_rad_s: float) -> float:
+    """``target_rad_s`` once an exponential approach is within :data:`SETTLED_VELOCITY_RAD_S` of it."""
+    return target_rad_s if abs(velocity_rad_s - target_rad_s) < SETTLED_VELOCITY_RAD_S else velocity_rad_s
 
 
 def _clamp(value: float, bound: float) -> float:

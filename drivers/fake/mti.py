@@ -28,7 +28,8 @@ from types import TracebackType
 from typing import Self
 
 from drivers.errors import FrameError, PortError
-from drivers.fake.pty import BITS_PER_BYTE, PtyPort
+from drivers.fake.pty import PtyPort
+from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2
 from drivers.xsens.messages import ERROR_INVALID_MESSAGE, ERROR_INVALID_PARAMETER, Mid
 from drivers.xsens.mtdata2 import EVERY_PACKET_HZ, MtData2, OutputConfiguration, Quaternion, Vec3
@@ -297,7 +298,7 @@ class FakeMti:
     def _reply(self, mid: int, payload: bytes = b"") -> None:
         frame = build_frame(mid, payload)
         with self._lock:
-            self._wire_free_s = max(time.monotonic(), self._wire_free_s) + self._wire_s(len(frame))
+            self._wire_free_s = max(time.monotonic(), self._wire_free_s) + wire_time_s(len(frame), self.baudrate)
         self._port.write(frame)
 
     # --- streaming (lock held where noted) ------------------------------------------------------------------
@@ -312,10 +313,8 @@ class FakeMti:
             (xdi, 1 if hz == EVERY_PACKET_HZ else max(1, round(self._rate_hz / hz))) for xdi, hz in config
         )
         full = MtData2(0, 0, (1.0, 0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0)
-        self._frame_s = self._wire_s(len(build_frame(Mid.MTDATA2, mtdata2.encode(full, [x for x, _ in config]))))
-
-    def _wire_s(self, n_bytes: int) -> float:
-        return n_bytes * BITS_PER_BYTE / self.baudrate
+        frame = build_frame(Mid.MTDATA2, mtdata2.encode(full, [x for x, _ in config]))
+        self._frame_s = wire_time_s(len(frame), self.baudrate)
 
     def _enter_measurement(self) -> None:
         """Lock held (or not yet shared). Restart the schedule now; the counters carry on."""

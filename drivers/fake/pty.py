@@ -15,9 +15,10 @@ import time
 import tty
 
 from drivers.errors import PortError
+from drivers.wire import wire_time_s
 
-BITS_PER_BYTE = 10
-"""Start bit, 8 data bits, stop bit."""
+WRITE_STALL_S = 1.0
+"""How long a write may wait for a client that has stopped reading before the bytes are dropped."""
 
 
 class PtyPort:
@@ -57,36 +58,34 @@ class PtyPort:
             raise
 
     def write(self, data: bytes) -> None:
-        """Send bytes to the client, paced to the baud rate when one is set."""
+        """Send bytes to the client, arriving when the last of them would have crossed the wire at the baud rate.
+
+        The bytes are held back until then rather than sent at once and followed by a pause: a reader must not
+        see a whole reply earlier than a real line could deliver it. A client that stops reading for longer than
+        WRITE_STALL_S loses the rest of ``data`` (as bytes on a real line are lost), so the emulator never hangs.
+        """
         if self._closed:
             raise PortError(f"{self.path}: emulator port is closed")
+        if self.baudrate:
+            # Absolute schedule: the wire is busy until the previous bytes have left, then for these.
+            now = time.monotonic()
+            self._wire_free_at = max(now, self._wire_free_at) + wire_time_s(len(data), self.baudrate)
+            delay = self._wire_free_at - now
+            if delay > 0:
+                time.sleep(delay)
         view = memoryview(data)
+        give_up_at = time.monotonic() + WRITE_STALL_S
         while view:
             try:
                 sent = os.write(self._master, view)
             except BlockingIOError:
+                if time.monotonic() > give_up_at:
+                    return
                 select.select([], [self._master], [], 0.01)
                 continue
             except OSError as exc:
                 raise PortError(f"{self.path}: {exc.strerror}") from exc
             view = view[sent:]
-        if self.baudrate:
-            # Absolute schedule: the wire is busy until the previous bytes have left, then for these.
-            now = time.monotonic()
-            start = max(now, self._wire_free_at)
-            self._wire_free_at = start + len(data) * BITS_PER_BYTE / self.baudrate
-            delay = self._wire_free_at - now
-            if delay > 0:
-                time.sleep(delay)
-
-    def drain_input(self) -> None:
-        """Discard whatever the client has written and we have not read."""
-        while not self._closed and select.select([self._master], [], [], 0)[0]:
-            try:
-                if not os.read(self._master, 4096):
-                    return
-            except OSError:
-                return
 
     def close(self) -> None:
         """Close both ends: a client's next read or write fails, as when a USB adapter is unplugged."""

@@ -14,6 +14,12 @@ Choices where the e-Manual gives no answer:
   announces every requested motor in LEN, so the client sees a short packet: RX_CORRUPT after its timeout.
 * Any valid instruction packet on the bus, whichever ID it is for, feeds every motor's Bus Watchdog.
 * A delayed reply holds the whole bus (it is half-duplex: nothing else is answered meanwhile).
+* A request already followed by another instruction when the emulator gets to it is carried out but not
+  answered: the host only transmits again once it has given up on the reply, so a real motor's answer would
+  have come long before, and a late one would be taken for the answer to the newer request. This happens only
+  when the serving thread itself ran late (it shares the CPU, and the GIL if in-process, with the client).
+* The Bus Watchdog judges a silence by what the serving thread heard: a packet found after the thread was held
+  up counts as having arrived as early as it may have, so that the emulator's own lateness never trips it.
 * Changing the ID or the baud rate, and Factory Reset option 0xFF, are refused with Result Fail.
 """
 
@@ -49,6 +55,8 @@ _log = logging.getLogger(__name__)
 DEFAULT_IDS: Final = (11, 12, 13, 14, 21, 22)
 _POLL_S: Final = 0.010
 """Longest the serving thread blocks on the port: bounds how late stop() and a watchdog trip are noticed."""
+_ACTIVE_CLIENT_S: Final = 1.0
+"""While instructions arrived this recently, the plant is kept current between packets (see :meth:`_serve`)."""
 _JOIN_TIMEOUT_S: Final = 2.0
 
 # Status Return Level (register 68): 0 answers Ping only, 1 also reads, 2 everything.
@@ -183,25 +191,38 @@ class FakeXM430Bus:
     # --- serving -------------------------------------------------------------------------------------------
 
     def _serve(self) -> None:
+        # When the thread last had everything that had reached the port: bytes found later arrived after it.
+        drained_s = time.monotonic()
         while not self._stop.is_set():
             try:
                 data = self._port.read(_POLL_S)
             except (PortError, OSError):
                 break  # the pty was closed: stop() or faults.disconnect()
+            heard_s, arrived_after_s = time.monotonic(), drained_s
+            drained_s = heard_s
             if data:
                 items = self._parser.feed(data)
             elif self._parser.pending:
                 items = self._parser.expire()
             else:
                 with self._lock:
-                    self._advance(time.monotonic(), physics=False)
+                    # The line was quiet until heard_s. While a client is polling, also bring the plant up to
+                    # now: otherwise the next request would wait for the physics of the whole gap before it is
+                    # answered (at 20 Hz, 50 substeps per motor), eating into the client's few-ms deadline.
+                    active = heard_s - self._last_instruction_s < _ACTIVE_CLIENT_S
+                    self._advance(heard_s, physics=active)
                 continue
-            for item in items:
-                if not self._serve_one(item):
+            instructions = [i for i, item in enumerate(items) if isinstance(item, Packet) and not item.is_status]
+            for index, item in enumerate(items):
+                superseded = bool(instructions) and index < instructions[-1]
+                if not self._serve_one(item, arrived_after_s, heard_s, answer=not superseded):
                     return
 
-    def _serve_one(self, item: Packet | FrameError) -> bool:
-        """Handle one decoded item; False once the port is gone."""
+    def _serve_one(self, item: Packet | FrameError, arrived_after_s: float, heard_s: float, *, answer: bool) -> bool:
+        """Handle one decoded item, which reached the port between the two times; False once the port is gone.
+
+        ``answer`` False: carry the instruction out but send nothing (a later instruction already followed it).
+        """
         if isinstance(item, FrameError):
             self.counts.add_frame_error()
             _log.debug("%s: ignored a bad frame: %s", self.path, item)
@@ -209,10 +230,15 @@ class FakeXM430Bus:
         if item.is_status:
             return True  # another device's reply (or our own echo): not for the motors
         try:
-            replies = self._handle(item)
+            replies = self._handle(item, arrived_after_s, heard_s)
         except Exception:
             # One packet that trips a bug must not take the whole bus down with it.
             _log.exception("%s: failed to handle %s", self.path, item)
+            return True
+        if not answer:
+            if replies:
+                self.counts.add_superseded()
+                _log.debug("%s: not answering %s: the client has already sent another instruction", self.path, item)
             return True
         return self._send(replies)
 
@@ -226,13 +252,16 @@ class FakeXM430Bus:
                 return False
         return True
 
-    def _handle(self, packet: Packet) -> list[_Reply]:
-        now = time.monotonic()
+    def _handle(self, packet: Packet, arrived_after_s: float, heard_s: float) -> list[_Reply]:
         self.counts.add(packet.instruction)
         with self._lock:
-            # Physics and watchdogs run up to this packet under the old commands, then the packet counts.
-            self._advance(now)
-            self._last_instruction_s = now
+            # Watchdogs are judged at the earliest the packet can have arrived: if this thread was held up, the
+            # client's packet may have been waiting well before heard_s. It then feeds them from heard_s on (the
+            # latest it can have arrived), so a thread that was late never makes the next deadline early.
+            self._advance(arrived_after_s, physics=False)
+            self._last_instruction_s = max(self._last_instruction_s, heard_s)
+            # Physics runs up to this packet under the old commands, then the packet counts.
+            self._advance(time.monotonic())
             handler = self._handlers.get(packet.instruction)
             if handler is None:
                 return self._unicast_error(packet, INSTRUCTION_ERROR)

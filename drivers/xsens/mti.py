@@ -12,6 +12,7 @@ import contextlib
 import logging
 import math
 import select
+import termios
 import threading
 import time
 from collections import deque
@@ -248,7 +249,7 @@ class XsensMti(Imu):
                 chunk = ser.read(max(1, ser.in_waiting))
                 if chunk:
                     self._ingest(chunk, time.monotonic())
-        except OSError as exc:  # SerialException is an OSError
+        except (OSError, termios.error) as exc:  # SerialException is an OSError; termios.error is not
             if not self._stop.is_set():
                 self._error = PortError(f"{port}: IMU link lost: {exc}")
                 _log.error("%s", self._error)
@@ -309,13 +310,13 @@ class XsensMti(Imu):
     def _port_errors(self, action: str) -> Iterator[None]:
         try:
             yield
-        except OSError as exc:  # SerialException is an OSError
+        except (OSError, termios.error) as exc:  # SerialException is an OSError; termios.error is not
             raise PortError(f"{self._settings.port}: {action} failed: {exc}") from exc
 
     def _release_port(self) -> None:
         ser, self._serial = self._serial, None
         if ser is not None:
-            with contextlib.suppress(OSError):  # closing a vanished device can fail; nothing is left to release
+            with contextlib.suppress(OSError, termios.error):  # a vanished device can fail to close; nothing is left
                 ser.close()
 
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from drivers.wire import BITS_PER_BYTE
 from goatd.schema import setting
 
 FULL_FRAME_BYTES = 88
 """One MTData2 frame with the seven items goatd configures (tests/test_mti_link_budget.py checks it)."""
-BITS_PER_BYTE = 10
 
 
 @dataclass(frozen=True, slots=True)

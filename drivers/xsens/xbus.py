@@ -94,11 +94,6 @@ class XbusParser:
         """Bytes held waiting for the rest of a frame."""
         return len(self._buf)
 
-    def reset(self) -> None:
-        """Forget buffered bytes (counters are kept)."""
-        self._buf.clear()
-        self._in_sync = True
-
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Add received bytes; return every frame they complete, in order. Never raises on content."""
         buf = self._buf

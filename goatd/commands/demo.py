@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 from types import FrameType
 
+from drivers.errors import MotorError
 from drivers.interfaces import Imu, MotorBus, MotorSample
 
 # (start s, forward m/s, yaw rad/s, tendon left m, tendon right m): a loop of what the robot does in the lab.
@@ -31,6 +32,8 @@ SCRIPT: tuple[tuple[float, float, float, float, float], ...] = (
 SCRIPT_PERIOD_S = 18.0
 TRACK_WIDTH_M = 0.8
 """Placeholder wheel separation for mixing the scripted yaw until the estimator supplies the width W."""
+BUS_FAULT_LIMIT_S = 0.5
+"""A bus that keeps failing this long ends the demo; shorter failures are ridden out (ROBOTIS' driver uses 500 ms)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -71,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"motor bus emulator on {fake_bus.path}, IMU emulator on {fake_imu.path}", flush=True)
         motors = DynamixelBus(dataclasses.replace(cfg.motors, port=fake_bus.path))
         imu = XsensMti(dataclasses.replace(cfg.imu, port=fake_imu.path))
-        with motors, imu:
+        # The IMU first: its configuration can outlast the motors' bus watchdog, which would then trip at once.
+        with imu, motors:
             print("bring-up done: 4 wheels (velocity mode), 2 winches (extended position), MTi streaming", flush=True)
             _drive(motors, imu, 1.0 / args.rate, args.seconds, lambda: stop)
     print("\nstopped: wheels at zero, wheel torque off", flush=True)
@@ -82,20 +86,30 @@ def _drive(motors: MotorBus, imu: Imu, period_s: float, seconds: float, stopped:
     t0 = time.monotonic()
     tick = 0
     last_shown = -math.inf
+    failing_since: float | None = None
     while not stopped():
         now = time.monotonic()
         elapsed = now - t0
         if elapsed >= seconds:
             break
         forward, yaw, tendon_l, tendon_r = _script(elapsed % SCRIPT_PERIOD_S)
-        sample = motors.read()
-        left = forward - TRACK_WIDTH_M / 2 * yaw
-        right = forward + TRACK_WIDTH_M / 2 * yaw
-        motors.write_wheels((left, left, right, right))
-        motors.write_winches((tendon_l, tendon_r))
-        if now - last_shown >= 0.25:
-            last_shown = now
-            _show(elapsed, forward, yaw, sample, imu)
+        try:
+            sample = motors.read()
+            left = forward - TRACK_WIDTH_M / 2 * yaw
+            right = forward + TRACK_WIDTH_M / 2 * yaw
+            motors.write_wheels((left, left, right, right))
+            motors.write_winches((tendon_l, tendon_r))
+        except MotorError as exc:
+            # One lost tick is noise on a shared half-duplex bus; a bus that stays silent is a fault.
+            failing_since = now if failing_since is None else failing_since
+            print(f"\nbus error at t={elapsed:.2f} s: {exc}", file=sys.stderr, flush=True)
+            if now - failing_since > BUS_FAULT_LIMIT_S:
+                raise
+        else:
+            failing_since = None
+            if now - last_shown >= 0.25:
+                last_shown = now
+                _show(elapsed, forward, yaw, sample, imu)
         tick += 1
         # Absolute deadlines: a late tick does not push every later one back.
         time.sleep(max(0.0, t0 + tick * period_s - time.monotonic()))

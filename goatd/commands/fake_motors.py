@@ -10,24 +10,16 @@ import argparse
 import signal
 import sys
 
+from goatd.commands.arguments import motor_ids
+
 _DEFAULT_IDS = (11, 12, 13, 14, 21, 22)
 _STOP_SIGNALS = {signal.SIGTERM, signal.SIGINT}
-
-
-def _id_list(text: str) -> tuple[int, ...]:
-    try:
-        ids = tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated motor IDs, got {text!r}") from None
-    if not ids or len(set(ids)) != len(ids) or not all(0 <= i <= 252 for i in ids):
-        raise argparse.ArgumentTypeError(f"motor IDs must be distinct and within 0..252, got {text!r}")
-    return ids
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ids",
-        type=_id_list,
+        type=motor_ids,
         default=_DEFAULT_IDS,
         help="comma-separated motor IDs (default: 11,12,13,14,21,22, the GOAT robot's wheels and winches)",
     )

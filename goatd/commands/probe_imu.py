@@ -27,8 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from drivers.xsens.mti import XsensMti
     from drivers.xsens.settings import ImuSettings
+    from goatd import config
 
-    settings = ImuSettings(port=args.port, baudrate=args.baud, rate_hz=args.rate, configure=not args.no_configure)
+    # Through the config schema, so a flag gets the same range and link-budget checks as the file's keys.
+    flags = {"port": args.port, "baudrate": args.baud, "rate_hz": args.rate, "configure": not args.no_configure}
+    settings = config.section(ImuSettings, flags, source="goatd probe imu")
     with XsensMti(settings) as imu:
         if not args.json and imu.info is not None:
             info = imu.info
@@ -59,6 +62,7 @@ def _report(imu: XsensMti, elapsed_s: float) -> dict[str, Any]:
         "rate_hz": round(stats.rate_hz, 2),
         "frames": stats.frames,
         "bad_checksums": stats.bad_checksums,
+        "decode_errors": imu.decode_errors,
         "resyncs": stats.resyncs,
         "counter_gaps": stats.counter_gaps,
         "sample": None,
@@ -86,7 +90,8 @@ def _num(value: float) -> float | None:
 def _human(report: dict[str, Any]) -> str:
     lines = [
         f"t={report['t_s']:.1f} s  rate {report['rate_hz']:.1f} Hz  frames {report['frames']}  "
-        f"bad checksums {report['bad_checksums']}  resyncs {report['resyncs']}  gaps {report['counter_gaps']}"
+        f"bad checksums {report['bad_checksums']}  undecodable {report['decode_errors']}  "
+        f"resyncs {report['resyncs']}  gaps {report['counter_gaps']}"
         + ("" if report["connected"] else "  DISCONNECTED")
     ]
     sample = report["sample"]

@@ -13,6 +13,7 @@ from typing import Any
 
 from drivers.dynamixel.control_table import MAX_ID
 from drivers.dynamixel.settings import SDK_BAUDRATES
+from goatd.commands.arguments import motor_ids
 
 _COLUMNS = (
     ("ID", "motor_id", "{}"),
@@ -39,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the adapter's USB latency timer; sizes reply timeouts (FTDI default 16; 1 where udev sets it)",
     )
     which = parser.add_mutually_exclusive_group()
-    which.add_argument("--ids", type=_id_list, help="ping only these IDs (comma-separated, e.g. 11,12,21)")
+    which.add_argument("--ids", type=motor_ids, help="ping only these IDs (comma-separated, e.g. 11,12,21)")
     which.add_argument(
         "--scan-range",
         type=_id_range,
@@ -83,16 +84,6 @@ def _cell(value: Any, fmt: str) -> str:
     if isinstance(value, list | tuple):
         return ", ".join(value) or "none"
     return fmt.format(value)
-
-
-def _id_list(text: str) -> list[int]:
-    try:
-        ids = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a comma-separated list of IDs: {text!r}") from None
-    if not ids or any(not 0 <= i <= MAX_ID for i in ids):
-        raise argparse.ArgumentTypeError(f"IDs must be 0-{MAX_ID}: {text!r}")
-    return ids
 
 
 def _id_range(text: str) -> range:
