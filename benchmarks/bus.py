@@ -20,6 +20,7 @@ from dynamixel_sdk import PortHandler
 
 from drivers.dynamixel.bus import DynamixelBus
 from drivers.dynamixel.control_table import PRESENT_BLOCK_SIZE, REGISTERS
+from drivers.dynamixel.protocol import FAST_REPLY_HEAD, FAST_SEGMENT_OVERHEAD, INSTRUCTION_PACKET_OVERHEAD
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.process import fake_in_subprocess
 from drivers.wire import wire_time_s
@@ -31,19 +32,17 @@ MOTORS = 6
 WHEELS = 4
 VELOCITIES = (0.1, 0.1, 0.1, 0.1)
 
-# Protocol 2.0 framing: header 4 + ID 1 + LEN 2 + instruction 1 + CRC 2; sync instructions add address and
-# length (4); a Fast Sync Read reply adds ERR, ID and CRC (4) per motor after its 8-byte packet head.
-_PACKET_OVERHEAD = 10
 _SYNC_PARAMS = 4
-_FAST_REPLY_HEAD = 8
-_FAST_SEGMENT_OVERHEAD = 4
+"""Start address and data length, in front of every sync instruction's per-motor part."""
+READ_BUDGET_S = 0.1
+"""Generous: a benchmark measures cycles, it should not die on the rare lost reply of a noisy machine."""
 
 
 def wire_floor_s(baudrate: int = BAUDRATE) -> float:
     """Seconds the bytes of one cycle occupy the wire: Fast Sync Read request and reply, then the Sync Write."""
-    request = _PACKET_OVERHEAD + _SYNC_PARAMS + MOTORS
-    reply = _FAST_REPLY_HEAD + MOTORS * (PRESENT_BLOCK_SIZE + _FAST_SEGMENT_OVERHEAD)
-    sync_write = _PACKET_OVERHEAD + _SYNC_PARAMS + WHEELS * (1 + REGISTERS["goal_velocity"].size)
+    request = INSTRUCTION_PACKET_OVERHEAD + _SYNC_PARAMS + MOTORS
+    reply = FAST_REPLY_HEAD + MOTORS * (PRESENT_BLOCK_SIZE + FAST_SEGMENT_OVERHEAD)
+    sync_write = INSTRUCTION_PACKET_OVERHEAD + _SYNC_PARAMS + WHEELS * (1 + REGISTERS["goal_velocity"].size)
     return wire_time_s(request + reply + sync_write, baudrate)
 
 
@@ -75,7 +74,9 @@ def run(cycles: int = CYCLES) -> list[dict[str, object]]:
         buses = []
         for _name, factory in handlers:
             fake = stack.enter_context(fake_in_subprocess("motors", "--baud", str(BAUDRATE)))
-            settings = dataclasses.replace(MotorsSettings(), port=fake.path, baudrate=BAUDRATE)
+            settings = dataclasses.replace(
+                MotorsSettings(), port=fake.path, baudrate=BAUDRATE, read_budget_s=READ_BUDGET_S, bus_watchdog_s=2.54
+            )  # the longest watchdog: one bus waits idle while the other is brought up
             buses.append(stack.enter_context(DynamixelBus(settings, port_handler_factory=factory)))
         samples = [_Samples() for _ in handlers]
         for bus in buses:

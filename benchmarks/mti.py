@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2
 from drivers.xsens.mtdata2 import STANDARD_XDIS, MtData2
 from drivers.xsens.xbus import XbusParser, build_frame
@@ -43,14 +44,25 @@ def _time_ns(step: Callable[[], object], n: int = N) -> list[int]:
     return samples
 
 
-def _row(name: str, samples_ns: list[int]) -> dict[str, object]:
+WIRE_BAUDRATES = (115200, 460800)
+"""The default link and the fastest the 400 Hz output needs."""
+
+
+def _row(name: str, samples_ns: list[int], frame_bytes: int) -> dict[str, object]:
     ordered = sorted(samples_ns)
-    return {
+    median_us = ordered[len(ordered) // 2] / 1000
+    row: dict[str, object] = {
         "name": name,
-        "median_us": round(ordered[len(ordered) // 2] / 1000, 2),
+        "median_us": round(median_us, 2),
         "p99_us": round(ordered[int(len(ordered) * 0.99)] / 1000, 2),
         "n": len(ordered),
     }
+    for baudrate in WIRE_BAUDRATES:
+        # The floor a frame cannot beat: its bytes on the wire. Parsing must be a small fraction of it.
+        wire_us = wire_time_s(frame_bytes, baudrate) * 1e6
+        row[f"wire_us@{baudrate}"] = round(wire_us, 1)
+    row["parse/wire@460800"] = f"{median_us / (wire_time_s(frame_bytes, WIRE_BAUDRATES[-1]) * 1e6):.1%}"
+    return row
 
 
 def _parse_and_decode(frame: bytes) -> Callable[[], object]:
@@ -83,18 +95,15 @@ def run() -> list[dict[str, object]]:
     rows = []
     for frame, label in ((EXAMPLE_73, "reference frame"), (FULL_FRAME, "full frame")):
         size = f"{len(frame)}-byte {label}"
-        rows.append(_row(f"mti parse+decode, {size}", _time_ns(_parse_and_decode(frame))))
-        rows.append(_row(f"mti xbus parse only, {size}", _time_ns(_parse_only(frame))))
-        rows.append(_row(f"mti mtdata2 decode only, {size}", _time_ns(_decode_only(frame))))
-    rows.append(
-        _row(f"mti parse+decode, {len(FULL_FRAME)}-byte frame in two reads", _time_ns(_in_two_reads(FULL_FRAME)))
-    )
+        rows.append(_row(f"mti parse+decode, {size}", _time_ns(_parse_and_decode(frame)), len(frame)))
+        rows.append(_row(f"mti xbus parse only, {size}", _time_ns(_parse_only(frame)), len(frame)))
+        rows.append(_row(f"mti mtdata2 decode only, {size}", _time_ns(_decode_only(frame)), len(frame)))
+    two_reads = _time_ns(_in_two_reads(FULL_FRAME))
+    rows.append(_row(f"mti parse+decode, {len(FULL_FRAME)}-byte frame in two reads", two_reads, len(FULL_FRAME)))
     return rows
 
 
 if __name__ == "__main__":
-    table = run()
-    print("| case | median µs | p99 µs | n |")
-    print("| --- | ---: | ---: | ---: |")
-    for row in table:
-        print(f"| {row['name']} | {row['median_us']} | {row['p99_us']} | {row['n']} |")
+    from benchmarks.__main__ import table
+
+    print(table(run()))

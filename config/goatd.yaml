@@ -10,7 +10,8 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
   baudrate: 1000000            # bit/s; every motor must already be set to it (SDK accepts 9600 ... 4000000)
   latency_timer_s: 0.001       # s; USB-serial latency timer (udev sets the FTDI's to 1 ms); sizes reply timeouts
   reply_margin_s: 0.004        # s; slack on each reply timeout for host scheduling jitter (0-0.05; SDK stock: 2 ms + 32 ms)
-  retries: 2                   # extra attempts of a failed read within one control tick
+  retries: 2                   # extra attempts of a failed read within one control tick, as read_budget_s allows
+  read_budget_s: 0.03          # s; most a failing read may take (retries, fallback, diagnosis): one retry at 20 Hz; ~0.008 at 100 Hz
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
   wheels:                      # four wheel motors, velocity mode
@@ -26,7 +27,7 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
     left:                      # left winch
       id: 21                   # Dynamixel ID
       sign: 1                  # +1/-1: turns the motor's positive direction into paying tendon out
-      zero_position_rad: 0.0   # rad; calibrated multi-turn angle at which the tendon has zero_length_m
+      zero_position_rad: 0.0   # rad; calibrated multi-turn angle at which the tendon has zero_length_m (redo after a power cycle)
       zero_length_m: 0.30      # m; tendon length at that angle
     right:                     # right winch
       id: 22                   # Dynamixel ID

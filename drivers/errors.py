@@ -15,6 +15,12 @@ class DriverError(GoatdError):
     """A hardware driver failed."""
 
 
+class CommandError(DriverError, ValueError):
+    """A command the driver refuses before anything reaches the hardware (wrong count, NaN or infinite values).
+
+    Also a ValueError, so that code which validated its own arguments that way keeps working."""
+
+
 class PortError(DriverError):
     """A serial port could not be opened, vanished, or refused an operation."""
 

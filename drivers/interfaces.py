@@ -47,7 +47,12 @@ class WinchState:
 
 @dataclass(frozen=True, slots=True)
 class MotorSample:
-    """One read transaction of every motor on the bus."""
+    """One read transaction of every motor on the bus.
+
+    A motor with a hardware error (overheating, overload, ...) has dropped its torque but still reports its
+    state: its readings are here like every other motor's, and ``hardware_errors`` says which motors are faulted
+    and why. A read fails only when some motor's state could not be read at all.
+    """
 
     t_s: float
     """time.monotonic() when the reply was complete."""
@@ -55,6 +60,9 @@ class MotorSample:
     """In WHEELS order."""
     winches: tuple[WinchState, ...]
     """In WINCHES order."""
+    hardware_errors: tuple[tuple[int, tuple[str, ...]], ...] = ()
+    """(motor ID, names of its Hardware Error Status bits) for each motor reporting a hardware error, in bus
+    order; empty when all are healthy. A faulted motor stays faulted (torque off) until it is rebooted."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,15 +91,20 @@ class MotorBus(ABC):
 
     @abstractmethod
     def read(self) -> MotorSample:
-        """Read every motor in one bus transaction (bounded retries inside)."""
+        """Read every motor in one bus transaction (retries inside, bounded by a time budget). A motor's hardware
+        error does not fail the read: it is reported in :attr:`MotorSample.hardware_errors`."""
 
     @abstractmethod
     def write_wheels(self, velocities_m_s: Sequence[float]) -> None:
-        """Set the four wheels' goal velocities (WHEELS order, forward positive) in one bus transaction."""
+        """Set the four wheels' goal velocities (WHEELS order, forward positive) in one bus transaction.
+
+        Speeds beyond the motors' limit are clamped to it. A wrong count or a non-finite value raises
+        :class:`drivers.errors.CommandError` after every wheel's goal has been set to zero."""
 
     @abstractmethod
     def write_winches(self, tendon_lengths_m: Sequence[float]) -> None:
-        """Set both winches' goal tendon lengths (WINCHES order)."""
+        """Set both winches' goal tendon lengths (WINCHES order). A wrong count or a non-finite value raises
+        :class:`drivers.errors.CommandError` and changes no goal."""
 
     @abstractmethod
     def health(self) -> tuple[MotorHealth, ...]:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Iterator, Mapping
+from functools import partial
 
 import pytest
 
@@ -14,13 +16,17 @@ from drivers.dynamixel.control_table import (
     CURRENT_UNIT_A,
     POSITION_UNIT_RAD,
     PRESENT_BLOCK_SIZE,
+    REGISTERS,
     VELOCITY_UNIT_RAD_S,
     OperatingMode,
+    decode_register,
+    encode_register,
 )
-from drivers.dynamixel.link import parse_fast_sync_reply
+from drivers.dynamixel.link import MotorLink
 from drivers.dynamixel.settings import MotorsSettings, WinchesSettings
 from drivers.dynamixel.units import PresentValues
 from drivers.errors import (
+    CommandError,
     MotorCorruptReply,
     MotorError,
     MotorHardwareError,
@@ -30,6 +36,7 @@ from drivers.errors import (
 )
 from drivers.fake.motor_plant import MotorCommand, MotorPlant, MotorPresent
 from drivers.fake.xm430 import FakeXM430Bus
+from goatd.errors import GoatdError
 
 pytestmark = pytest.mark.timeout(15)
 
@@ -39,8 +46,9 @@ WINCH_IDS = (21, 22)
 
 def settings_for(fake: FakeXM430Bus, **changes: object) -> MotorsSettings:
     # The emulator shares this process and a possibly loaded CI machine: 10 ms of assumed adapter latency
-    # (timeouts of ~23 ms) keeps scheduling hiccups from passing for faults. Timing tests pass their own.
-    base: dict[str, object] = {"port": fake.path, "latency_timer_s": 0.010}
+    # (timeouts of ~23 ms) keeps scheduling hiccups from passing for faults, and a read budget that room for every
+    # retry, the fallback and the diagnosis. Timing and budget tests pass their own.
+    base: dict[str, object] = {"port": fake.path, "latency_timer_s": 0.010, "read_budget_s": 0.5}
     return dataclasses.replace(MotorsSettings(), **(base | changes))  # type: ignore[arg-type]
 
 
@@ -186,6 +194,17 @@ def test_present_block_decodes_signed_fields() -> None:
     assert PresentValues.from_block(block) == PresentValues(current=-372, velocity=-83, position=-1_000_000)
 
 
+def test_one_register_codec_round_trips_and_refuses_what_does_not_fit() -> None:
+    velocity, temperature = REGISTERS["goal_velocity"], REGISTERS["present_temperature"]
+    assert encode_register(velocity, -5) == (-5).to_bytes(4, "little", signed=True)
+    assert decode_register(velocity, b"\x00" + encode_register(velocity, -5), 1) == -5
+    with pytest.raises(ValueError, match="does not fit"):
+        encode_register(temperature, 256)
+    assert encode_register(temperature, 300, saturate=True) == b"\xff"
+    with pytest.raises(ValueError, match="need 4 bytes"):
+        decode_register(velocity, b"\x00\x00")
+
+
 def test_write_wheels_lands_as_goal_velocity_with_sign_radius_and_limit(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
     bus.write_wheels([0.2, -0.1, 0.3, 1.0])
     settle(bus)
@@ -241,18 +260,78 @@ def test_silent_motor_is_named(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
     bus.read()
 
 
-def test_silent_motor_costs_milliseconds_not_the_sdk_default(fake: FakeXM430Bus) -> None:
-    with DynamixelBus(settings_for(fake, latency_timer_s=0.001)) as bus:
+def test_silent_motor_costs_one_attempt_within_the_default_budget(fake: FakeXM430Bus) -> None:
+    # Default timing (1 ms latency timer, 4 ms margin, 8 ms budget): a Fast Sync Read that times out takes ~6 ms,
+    # so nothing else fits in the budget: no retry, no fallback, no diagnosis pings (which used to cost ~85 ms).
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
         cycle(bus)
+        settle(bus)  # the Sync Write has no reply: let the emulator take it before counting
         fake.faults.silence(13)
+        fake.counts.reset()
+        retries = bus.counters.retries  # bring-up may have retried a lost reply on this noisy machine
         start = time.monotonic()
         with pytest.raises(MotorNoReply) as info:
             bus.read()
         elapsed = time.monotonic() - start
-    assert 13 in info.value.motor_ids
-    # 3 Fast Sync Reads, 1 Sync Read and 6 pings, 5 timing out at ~4 ms each; the stock SDK's 34 ms timeouts
-    # would need 170 ms.
-    assert elapsed < 0.1
+        assert info.value.motor_ids == (13,)
+        assert dict(fake.counts()) == {"FAST_SYNC_READ": 1}
+        assert bus.counters.retries == retries
+    assert elapsed < 0.5  # generous: the point is the count above
+
+
+def test_known_silent_motor_costs_one_read_per_tick_and_is_noticed_when_back(fake: FakeXM430Bus) -> None:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
+        cycle(bus)
+        settle(bus)
+        fake.faults.silence(13)
+        fake.counts.reset()
+        ticks = 10
+        for _ in range(ticks):
+            with pytest.raises(MotorNoReply) as info:
+                bus.read()
+            assert 13 in info.value.motor_ids
+        traffic = fake.counts()
+        assert traffic["FAST_SYNC_READ"] + traffic["SYNC_READ"] == ticks  # one read per tick, never more
+        assert traffic["PING"] == 0
+        assert bus.counters.snapshot()["silent_motors"] == [13]
+        fake.faults.silence(13, silent=False)
+        recover(bus)  # the next reads succeed: no waiting for a re-check
+        assert bus.counters.snapshot()["silent_motors"] == []
+
+
+def test_diagnosis_pings_are_not_repeated_while_a_motor_is_known_silent(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    fake.faults.silence(13)
+    with pytest.raises(MotorNoReply) as info:
+        bus.read()  # retries, the Sync Read fallback, then pings find motor 13
+    assert info.value.motor_ids == (13,)
+    fake.counts.reset()
+    for _ in range(5):
+        with pytest.raises(MotorNoReply) as info:
+            bus.read()
+        assert 13 in info.value.motor_ids  # a loaded machine may add a transient timeout of another motor
+    # No pings for a silence already known (pinging every motor on each failed tick would be 5 x 6 = 30).
+    assert fake.counts()["PING"] <= 2 * len(bus.motor_ids)
+    assert bus.counters.snapshot()["silent_motors"] == [13]
+
+
+def test_fast_read_fallback_survives_a_budget_too_small_for_it(fake: FakeXM430Bus) -> None:
+    # With the default budget the Sync Read fallback does not fit after a Fast Sync Read timed out: it is tried
+    # first on the next tick instead, so a motor that ignores Fast Sync Read still moves the bus to Sync Read.
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
+        fake.set_firmware(14, 44)
+        samples = 0
+        for _ in range(4 * FAST_FAILURES_BEFORE_FALLBACK):
+            try:
+                bus.read()
+                samples += 1
+            except MotorNoReply:
+                pass
+            if not bus.uses_fast_sync_read:
+                break
+        assert not bus.uses_fast_sync_read
+        assert samples >= FAST_FAILURES_BEFORE_FALLBACK
+        recover(bus)
 
 
 def test_corrupt_reply_is_retried(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
@@ -302,25 +381,27 @@ class SteppedPlant(MotorPlant):
 def test_reads_resynchronise_by_themselves_after_late_replies_and_a_stalled_emulator() -> None:
     """Late replies land amid later requests, then the emulator stalls; once the faults are gone every read must
     come back clean and current (a driver one reply behind would read the previous cycle's position) within a
-    few cycles, and the emulator must not have seen the bus go silent while the loop kept its period."""
+    few cycles. (Whether the wheels' watchdogs trip meanwhile is not asserted: waiting for a quiet line after a
+    late reply is itself bus silence, and a trip is re-armed; test_fake_xm430 checks the emulator's side.)"""
     plant = SteppedPlant()
     period_s, cycles, recovery_cycles = 0.03, 45, 4
-    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake)) as bus:
-        cycle(bus)  # the first goal write after bring-up checks (and may re-arm) the watchdogs
-        rearms = bus.counters.watchdog_rearms
+    # A read budget with room for one retry at these timeouts (~24 ms, after up to 72 ms waiting for a quiet line).
+    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake, read_budget_s=0.15)) as bus:
+        cycle(bus)
         faulty = set(range(8, 14))  # replies 50 ms late: past every deadline, they arrive during later requests
         stall_at = 24  # the emulator thread is held up 80 ms once
         outcome: list[bool] = []
-        longest_gap_s, last_sent_s = 0.0, time.monotonic()
         for k in range(cycles):
             for motor_id in (*WHEEL_IDS, *WINCH_IDS):
                 fake.faults.delay_replies(motor_id, 0.05 if k in faulty else 0.0)
             plant.stall_s = 0.08 if k == stall_at else 0.0
             plant.position_rad = 0.01 * k
             start = time.monotonic()
-            longest_gap_s = max(longest_gap_s, start - last_sent_s)
             try:
                 sample = bus.read()
+                # A read that took long makes the goal write look for a tripped watchdog, which may fail amid
+                # the late replies: a failed cycle too.
+                bus.write_wheels((0.0, 0.0, 0.0, 0.0))
             except MotorError:
                 outcome.append(False)
             else:
@@ -328,25 +409,29 @@ def test_reads_resynchronise_by_themselves_after_late_replies_and_a_stalled_emul
                 winch = bus.settings.winches
                 expected_m = winch.left.zero_length_m + winch.spool_radius_m * plant.position_rad
                 outcome.append(abs(sample.winches[0].tendon_length_m - expected_m) < 1e-4)
-            bus.write_wheels((0.0, 0.0, 0.0, 0.0))
-            last_sent_s = time.monotonic()
             time.sleep(max(0.0, start + period_s - time.monotonic()))
-        settle(bus)
-        tripped = [i for i in WHEEL_IDS if fake.register(i, "bus_watchdog") == -1]
     assert not all(outcome[k] for k in faulty), "the late replies should have failed some reads"
     for fault_end in (max(faulty) + 1, stall_at + 1):
         clean_from = fault_end + recovery_cycles
         window = outcome[clean_from : clean_from + 6]
         assert all(window), f"reads after cycle {clean_from}: {outcome[fault_end : clean_from + 6]}"
     assert all(outcome[stall_at + 1 + recovery_cycles :])
-    if longest_gap_s < 0.5 * bus.settings.bus_watchdog_s:  # a loop held up by the machine may trip it for real
-        assert not tripped and bus.counters.watchdog_rearms == rearms
 
 
-def test_hardware_error_is_reported_by_name_and_cleared_by_reboot(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+def test_hardware_error_is_reported_in_the_sample_and_cleared_by_reboot(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
     fake.faults.set_hardware_error(21, 0x24)
-    with pytest.raises(MotorHardwareError) as info:
-        bus.read()
+    sample = bus.read()  # the other five motors' data is not thrown away
+    assert sample.hardware_errors == ((21, ("overheating error", "overload error")),)
+    assert len(sample.wheels) == 4 and len(sample.winches) == 2
+    assert bus.counters.errors["MotorHardwareError"] == 1
+    # Register 70 is read when the alert appears, not on every tick.
+    fake.counts.reset()
+    for _ in range(5):
+        assert bus.read().hardware_errors == ((21, ("overheating error", "overload error")),)
+    assert dict(fake.counts()) == {"FAST_SYNC_READ": 5}
+    with pytest.raises(MotorHardwareError) as info:  # the explicit check still raises
+        bus.check_hardware()
     assert info.value.motor_ids == (21,)
     assert set(info.value.names) == {"overheating error", "overload error"}
     health = {h.motor_id: h for h in bus.health()}
@@ -358,7 +443,74 @@ def test_hardware_error_is_reported_by_name_and_cleared_by_reboot(fake: FakeXM43
     assert fake.register(21, "hardware_error_status") == 0
     assert fake.register(21, "torque_enable") == 1
     assert fake.register(21, "operating_mode") == OperatingMode.EXTENDED_POSITION
+    assert bus.read().hardware_errors == ()
+    bus.check_hardware()
+
+
+def test_reboot_keeps_a_winch_tendon_length_across_the_lost_turn_count() -> None:
+    # Winch 21 stands 3 turns and 1 rad out: a reboot keeps only the last turn in its position register.
+    plant = FixedPlant({21: MotorPresent(0.0, 0.0, 3 * 2 * math.pi + 1.0)})
+    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake)) as bus:
+        before = bus.read().winches[0].tendon_length_m
+        assert before == pytest.approx(0.30 + 0.01 * (6 * math.pi + 1.0), abs=0.01 * POSITION_UNIT_RAD)
+        bus.reboot(21)
+        assert fake.register(21, "present_position") < 4096  # the motor forgot the turns
+        assert bus.winch_turn_offsets == {21: 3, 22: 0}
+        assert bus.read().winches[0].tendon_length_m == pytest.approx(before, abs=2 * 0.01 * POSITION_UNIT_RAD)
+        # Goals go out in the motor's own (rebooted) count.
+        bus.write_winches([0.35, 0.30])
+        settle(bus)
+        assert fake.register(21, "goal_position") == round(5.0 / POSITION_UNIT_RAD) - 3 * 4096
+        # A second reboot loses nothing more.
+        bus.reboot(21)
+        assert bus.winch_turn_offsets == {21: 3, 22: 0}
+
+
+def test_health_and_reboot_make_the_next_goal_write_check_the_watchdogs(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    for single_motor_traffic in (bus.health, lambda: bus.reboot(22)):
+        cycle(bus)
+        single_motor_traffic()
+        bus.read()
+        fake.counts.reset()
+        bus.write_wheels((0.0, 0.0, 0.0, 0.0))
+        settle(bus)
+        # One watchdog read per wheel, then the Sync Write (and the settling read).
+        assert dict(fake.counts()) == {"READ": 4, "SYNC_WRITE": 1, "FAST_SYNC_READ": 1}
+    assert traffic_of_cycles(fake, bus, 3) == {"FAST_SYNC_READ": 3 + 1, "SYNC_WRITE": 3}
+
+
+def test_stray_packet_before_a_fast_reply_is_dropped_not_blamed(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    cycle(bus)
+    errors_before, retries = dict(bus.counters.errors), bus.counters.retries
+    fake.faults.stray_replies(12, count=2)  # late answers of motor 12 to an earlier ping
     bus.read()
+    assert bus.counters.retries == retries
+    assert dict(bus.counters.errors) == errors_before
+    assert bus.counters.snapshot()["stray_packets"] == 2
+
+
+def test_stream_of_stray_packets_cannot_hold_a_read_past_its_deadline(fake: FakeXM430Bus) -> None:
+    link = MotorLink(fake.path, 1_000_000, latency_timer_s=0.001)
+    link.open()
+    try:
+        strays = 5000  # tens of milliseconds for Python to parse, against a ~6 ms reply deadline
+        fake.faults.stray_replies(99, count=strays)
+        with pytest.raises(MotorNoReply) as info:
+            link.read(11, REGISTERS["present_temperature"])
+        assert info.value.motor_ids == (11,)
+        assert 0 < link.counters.stray_packets < strays
+        fake.faults.clear()
+        deadline = time.monotonic() + 5.0
+        while True:  # the rest of the stream drains meanwhile
+            try:
+                assert link.read(11, REGISTERS["present_temperature"]) == 30
+                break
+            except (MotorNoReply, MotorCorruptReply):
+                assert time.monotonic() < deadline
+        assert link.counters.resyncs >= 1
+    finally:
+        link.close()
 
 
 def test_tripped_bus_watchdog_is_rearmed(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
@@ -390,6 +542,48 @@ def test_calls_on_a_closed_bus_are_port_errors(fake: FakeXM430Bus) -> None:
         bus.read()
 
 
+# --- commands -------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_wheel_command_stops_the_wheels_and_raises(
+    fake: FakeXM430Bus, bus: DynamixelBus, bad: float
+) -> None:
+    bus.write_wheels([0.2, 0.2, 0.2, 0.2])
+    settle(bus)
+    assert fake.register(14, "goal_velocity") != 0
+    with pytest.raises(CommandError, match="finite") as info:
+        bus.write_wheels([0.2, bad, 0.2, 0.2])
+    assert isinstance(info.value, ValueError) and isinstance(info.value, GoatdError)
+    settle(bus)
+    assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [0, 0, 0, 0]
+
+
+def test_wrong_number_of_wheel_velocities_stops_the_wheels(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_wheels([0.2, 0.2, 0.2, 0.2])
+    with pytest.raises(CommandError):
+        bus.write_wheels([0.2, 0.2])
+    settle(bus)
+    assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [0, 0, 0, 0]
+
+
+def test_huge_finite_wheel_command_is_clamped_to_the_limit(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_wheels([1e308, -1e308, 1e308, -1e308])  # overflows to inf on the way to rad/s
+    settle(bus)
+    assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [-200, 200, 200, -200]
+
+
+def test_non_finite_winch_command_is_refused_and_changes_no_goal(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    bus.write_winches([0.35, 0.25])
+    settle(bus)
+    goals = [fake.register(i, "goal_position") for i in WINCH_IDS]
+    for bad in ([math.nan, 0.3], [0.3, math.inf], [0.3]):
+        with pytest.raises(CommandError):
+            bus.write_winches(bad)
+    settle(bus)
+    assert [fake.register(i, "goal_position") for i in WINCH_IDS] == goals
+
+
 # --- close ----------------------------------------------------------------------------------------------------
 
 
@@ -415,20 +609,20 @@ def test_close_releases_winches_when_configured(fake: FakeXM430Bus) -> None:
 def test_fast_reply_parser_locates_the_first_missing_or_damaged_segment() -> None:
     ids = [11, 12, 13]
     data = {i: bytes(range(i, i + PRESENT_BLOCK_SIZE)) for i in ids}
-    crc = lambda acc, chunk, n: protocol.crc16(bytes(chunk[:n]), acc)  # noqa: E731
     full = protocol.build_fast_read_reply([protocol.FastReplyEntry(i, 0, data[i]) for i in ids])
-    replies, defect = parse_fast_sync_reply(list(full), ids, PRESENT_BLOCK_SIZE, crc)
+    parse = partial(protocol.parse_fast_sync_reply, ids=ids, size=PRESENT_BLOCK_SIZE, check_segment_crcs=True)
+    replies, defect = parse(list(full))
     assert defect is None
     assert {i: r.data for i, r in replies.items()} == data
 
     without_12 = protocol.build_fast_read_reply([protocol.FastReplyEntry(i, 0, data[i]) for i in (11, 13)], 43)
-    _, defect = parse_fast_sync_reply(list(without_12), ids, PRESENT_BLOCK_SIZE, crc)
+    _, defect = parse(list(without_12))
     assert defect is not None and (defect.index, defect.missing) == (1, True)
 
     damaged = bytearray(full)
     damaged[8 + 14 + 5] ^= 0xFF  # a data byte of motor 12
-    _, defect = parse_fast_sync_reply(list(damaged), ids, PRESENT_BLOCK_SIZE, crc)
+    _, defect = parse(list(damaged))
     assert defect is not None and (defect.index, defect.missing) == (1, False)
 
-    _, defect = parse_fast_sync_reply(list(full[:30]), ids, PRESENT_BLOCK_SIZE, crc)
+    _, defect = parse(list(full[:30]))
     assert defect is not None and (defect.index, defect.missing) == (1, True)

@@ -1,12 +1,15 @@
 """The XM430-W350 control table and Protocol 2.0 constants, as data.
 
 Source: ROBOTIS e-Manual (XM430-W350 and Protocol 2.0 pages), summarised in shared/reference/dynamixel.md.
-The driver and the emulator both read these tables; neither hard-codes an address.
+The driver and the emulator both read these tables; neither hard-codes an address. The register value codec
+(:func:`encode_register`, :func:`decode_register`) lives here too, the one place that knows how a register's
+bytes are laid out.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Final
@@ -30,6 +33,29 @@ class Register:
     default: int
     unit: str = ""
     """Motor unit, for documentation: the driver converts to SI."""
+
+
+def encode_register(register: Register, value: int, *, saturate: bool = False) -> bytes:
+    """Little-endian bytes of ``value`` for ``register`` (two's complement for signed fields).
+
+    A value the register cannot hold raises ValueError, or with ``saturate`` is clamped to its range (what the
+    emulated firmware does when it stores a physical quantity).
+    """
+    bits = 8 * register.size
+    low, high = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if register.signed else (0, (1 << bits) - 1)
+    if not low <= value <= high:
+        if not saturate:
+            raise ValueError(f"{register.name}: {value} does not fit {register.size} bytes ({low}..{high})")
+        value = max(low, min(high, value))
+    return int(value).to_bytes(register.size, "little", signed=register.signed)
+
+
+def decode_register(register: Register, data: bytes | bytearray | Sequence[int], offset: int = 0) -> int:
+    """The register's value from little-endian bytes at ``offset`` (sign-extended where the table says so)."""
+    raw = bytes(data[offset : offset + register.size])
+    if len(raw) != register.size:
+        raise ValueError(f"{register.name}: need {register.size} bytes, got {len(raw)}")
+    return int.from_bytes(raw, "little", signed=register.signed)
 
 
 def _r(name: str, address: int, size: int, default: int = 0, *, eeprom: bool = False, rw: bool = True,

@@ -17,7 +17,6 @@ import termios
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from typing import Any
 
 import serial
@@ -33,10 +32,29 @@ from dynamixel_sdk import (
     PacketHandler,
 )
 
-from drivers.dynamixel.control_table import BROADCAST_ID, Instruction, Register, status_error_name
+from drivers.dynamixel.control_table import (
+    BROADCAST_ID,
+    Register,
+    decode_register,
+    encode_register,
+    status_error_name,
+)
 from drivers.dynamixel.counters import BusCounters
-from drivers.dynamixel.port import DEFAULT_MARGIN_S, LowLatencyPortHandler
-from drivers.dynamixel.units import encode
+from drivers.dynamixel.port import DEFAULT_MARGIN_S, LowLatencyPortHandler, reply_timeout_s
+from drivers.dynamixel.protocol import (
+    FAST_REPLY_HEAD,
+    FAST_SEGMENT_OVERHEAD,
+    INSTRUCTION_PACKET_OVERHEAD,
+    STATUS_ERROR_INDEX,
+    STATUS_ID_INDEX,
+    STATUS_LENGTH_INDEX,
+    STATUS_LENGTH_OVERHEAD,
+    STATUS_PACKET_OVERHEAD,
+    STATUS_PARAMS_INDEX,
+    FastReplyDefect,
+    Reply,
+    parse_fast_sync_reply,
+)
 from drivers.errors import (
     DriverError,
     MotorCorruptReply,
@@ -53,77 +71,14 @@ PROTOCOL_VERSION = 2.0
 PortHandlerFactory = Callable[[str], Any]
 """Builds an SDK ``PortHandler`` (or a subclass) for a port path; the benchmark swaps in the stock one."""
 
-# Status packet layout (Protocol 2.0): FF FF FD 00 ID LEN_L LEN_H 55 ERR params CRC_L CRC_H.
-_ID = 4
-_LENGTH = 5
-_INSTRUCTION = 7
-_ERROR = 8
-_PARAMS = 9
-_STATUS_OVERHEAD = 4
-"""LEN of a status packet counts the instruction, error and CRC bytes besides its parameters."""
-_FAST_FIRST_SEGMENT = 8
-_SEGMENT_OVERHEAD = 4
-"""Each Fast Sync Read segment carries ERR, ID, data and a 2-byte CRC."""
 _MAX_DISCARD_S = 0.020
 """Longest wait for a quiet line after a failed transaction (a babbling bus must not stall the tick); at least
 three quiet periods where those are long (a 16 ms latency timer)."""
 _DISCARD_CHUNK = 1024
-
-
-@dataclass(frozen=True, slots=True)
-class Reply:
-    """One motor's answer to a read: the status packet's error byte and the data bytes."""
-
-    error: int
-    data: bytes
-
-
-@dataclass(frozen=True, slots=True)
-class FastReplyDefect:
-    """Where a Fast Sync Read reply stops being usable."""
-
-    index: int
-    """Position in the requested ID list of the first motor whose segment is missing or damaged."""
-    missing: bool
-    """True when the segment never arrived, False when it arrived damaged."""
-    reason: str
-
-
-def parse_fast_sync_reply(
-    rx: Sequence[int], ids: Sequence[int], size: int, crc: Callable[[int, Sequence[int], int], int] | None
-) -> tuple[dict[int, Reply], FastReplyDefect | None]:
-    """Split a Fast Sync Read reply into per-motor replies, locating the first bad segment.
-
-    ``crc(accumulator, data, length)`` continues the CRC-16 over ``data``; when given, every segment's running
-    CRC is checked (needed only for a reply the SDK rejected: a good packet CRC covers every byte before it).
-    """
-    replies: dict[int, Reply] = {}
-    if len(rx) <= _INSTRUCTION or rx[_ID] != BROADCAST_ID or rx[_INSTRUCTION] != Instruction.STATUS:
-        return replies, FastReplyDefect(0, len(rx) == 0, "no Fast Sync Read status packet")
-    running_crc, crc_from = 0, 0
-    stride = size + _SEGMENT_OVERHEAD
-    for index, motor_id in enumerate(ids):
-        start = _FAST_FIRST_SEGMENT + index * stride
-        crc_at = start + 2 + size
-        if crc_at + 2 > len(rx):
-            return replies, FastReplyDefect(index, True, f"reply ended before motor {motor_id}'s data")
-        if rx[start + 1] != motor_id:
-            # A motor that stays silent leaves out its segment: the next one belongs to a later motor.
-            skipped = rx[start + 1] in ids[index + 1 :]
-            return replies, FastReplyDefect(
-                index, skipped, f"no segment from motor {motor_id} (found ID {rx[start + 1]})"
-            )
-        if crc is not None:
-            # The running CRC runs from the first header byte up to each segment's CRC, earlier CRCs included.
-            running_crc = crc(running_crc, list(rx[crc_from:crc_at]), crc_at - crc_from)
-            crc_from = crc_at
-            if running_crc != rx[crc_at] | rx[crc_at + 1] << 8:
-                return replies, FastReplyDefect(index, False, f"CRC mismatch in motor {motor_id}'s segment")
-        replies[motor_id] = Reply(rx[start], bytes(rx[start + 2 : crc_at]))
-    expected_length = _FAST_FIRST_SEGMENT + len(ids) * stride
-    if len(rx) != expected_length:
-        return replies, FastReplyDefect(len(ids) - 1, False, f"reply is {len(rx)} bytes, expected {expected_length}")
-    return replies, None
+_PING_DATA_SIZE = 3
+"""A ping's status packet carries the model number (2 bytes) and the firmware version."""
+_READ_PARAMS = 4
+"""Start address and data length (2 bytes each): a Read's parameters, and what precedes a Sync Read's IDs."""
 
 
 class SyncWriter:
@@ -135,14 +90,14 @@ class SyncWriter:
         self.motor_ids = tuple(motor_ids)
         self._group = GroupSyncWrite(link.port, link.packet_handler, register.address, register.size)
         for motor_id in self.motor_ids:
-            self._group.addParam(motor_id, encode(register, 0))
+            self._group.addParam(motor_id, encode_register(register, 0))
 
     def write(self, values: Sequence[int]) -> None:
         """Send one value per motor (motor units) in one packet; motors send no reply."""
         if len(values) != len(self.motor_ids):
             raise ValueError(f"{self._register.name}: {len(values)} values for {len(self.motor_ids)} motors")
         for motor_id, value in zip(self.motor_ids, values, strict=True):
-            self._group.changeParam(motor_id, encode(self._register, value))
+            self._group.changeParam(motor_id, encode_register(self._register, value))
         what = f"Sync Write {self._register.name}"
         with self._link.transaction(self.motor_ids, what):
             self._link.check(self._group.txPacket(), self.motor_ids, what)
@@ -176,8 +131,11 @@ class MotorLink:
         self._quiet_s = 2.0 * latency_timer_s + reply_margin_s
         self._max_discard_s = max(_MAX_DISCARD_S, 3.0 * self._quiet_s)
         self._reply_may_be_late = False
-        self.last_transaction_s = time.monotonic()
-        """``time.monotonic()`` when the latest instruction packet went out (the motors' watchdogs count from it)."""
+        self._latency_timer_s = latency_timer_s
+        self._reply_margin_s = reply_margin_s
+        self.last_sent_s: dict[int, float] = {}
+        """``time.monotonic()`` when an instruction packet addressed to each motor (by its ID, or in a group's ID
+        list) last went out: what a motor's Bus Watchdog counts from, if it counts per motor (UNVERIFIED)."""
 
     # --- port -----------------------------------------------------------------------------------------------
 
@@ -226,25 +184,31 @@ class MotorLink:
         callers that care read Hardware Error Status, which must stay readable while the alert is up."""
         what = f"read {register.name}"
         ph = self.packet_handler
+        expected_length = register.size + STATUS_LENGTH_OVERHEAD
         with self.transaction(motor_id, what):
             self.check(ph.readTx(self.port, motor_id, register.address, register.size), motor_id, what)
             while True:
                 rx, result = ph.rxPacket(self.port, False)
                 self.check(result, motor_id, what)
                 # Protocol 2.0 has no sequence numbers: a late reply to an earlier request (a ping, another
-                # read) from the same motor is told apart only by its length. Skip it; the deadline still holds.
-                if rx[_ID] == motor_id and (rx[_LENGTH] | rx[_LENGTH + 1] << 8) == register.size + _STATUS_OVERHEAD:
+                # read) from the same motor is told apart only by its length, another motor's by its ID.
+                length = rx[STATUS_LENGTH_INDEX] | rx[STATUS_LENGTH_INDEX + 1] << 8
+                if rx[STATUS_ID_INDEX] == motor_id and length == expected_length:
                     break
-            self.check(result, motor_id, what, rx[_ERROR])
-            data = rx[_PARAMS : _PARAMS + register.size]
-        return int.from_bytes(bytes(data), "little", signed=register.signed)
+                self._stray(rx, what)
+                # rxPacket checks the deadline only while a packet is incomplete: a stream of whole stray packets
+                # would keep this loop going for as long as it lasts.
+                if self.port.isPacketTimeout():
+                    raise MotorNoReply(motor_id, f"no status packet to {what} (only stray packets until the deadline)")
+            self.check(result, motor_id, what, rx[STATUS_ERROR_INDEX])
+            return decode_register(register, rx, STATUS_PARAMS_INDEX)
 
     def write(self, motor_id: int, register: Register, value: int) -> None:
         """Write one register and wait for the motor's acknowledgement."""
         what = f"write {register.name}={value}"
         with self.transaction(motor_id, what):
             result, error = self.packet_handler.writeTxRx(
-                self.port, motor_id, register.address, register.size, encode(register, value)
+                self.port, motor_id, register.address, register.size, encode_register(register, value)
             )
             self.check(result, motor_id, what, error)
 
@@ -261,10 +225,18 @@ class MotorLink:
         with self.transaction(ids, "Fast Sync Read"):
             result = ph.syncReadTx(self.port, address, size, ids, len(ids), True)
             self.check(result, ids, "Fast Sync Read request")
-            rx, result = ph.rxPacket(self.port, True)
+            while True:
+                rx, result = ph.rxPacket(self.port, True)
+                # A unicast status packet (a late reply to an earlier request) is no part of this reply, whether
+                # its CRC holds or not: drop it and wait on for the broadcast one, but not past the deadline.
+                if result == COMM_RX_TIMEOUT or len(rx) <= STATUS_ID_INDEX or rx[STATUS_ID_INDEX] == BROADCAST_ID:
+                    break
+                self._stray(rx, "Fast Sync Read")
+                if self.port.isPacketTimeout():
+                    rx, result = [], COMM_RX_TIMEOUT
+                    break
             # A good packet CRC vouches for every segment; only a rejected reply needs each segment checked.
-            crc = None if result == COMM_SUCCESS else ph.updateCRC
-            replies, defect = parse_fast_sync_reply(rx, ids, size, crc)
+            replies, defect = parse_fast_sync_reply(rx, ids, size, check_segment_crcs=result != COMM_SUCCESS)
             if defect is None and result == COMM_SUCCESS:
                 return replies
             if defect is None:  # every segment checks out, so only the packet's tail is damaged
@@ -274,24 +246,37 @@ class MotorLink:
             raise MotorNoReply(culprit, message) if defect.missing else MotorCorruptReply(culprit, message)
 
     def sync_read(self, motor_ids: Sequence[int], address: int, size: int) -> dict[int, Reply]:
-        """Sync Read: one request, one status packet per motor; names every motor whose packet failed."""
+        """Sync Read: one request, one status packet per motor; names every motor whose packet failed.
+
+        Each packet is matched to its motor by ID, in whatever order they come: the SDK's per-motor ``readRx``
+        would throw away the packets of the motors after a silent one while it waits for it.
+        """
         ph, ids = self.packet_handler, list(motor_ids)
         replies: dict[int, Reply] = {}
-        silent: list[int] = []
         corrupt: list[int] = []
+        expected_length = size + STATUS_LENGTH_OVERHEAD
         with self.transaction(ids, "Sync Read"):
             result = ph.syncReadTx(self.port, address, size, ids, len(ids), False)
             self.check(result, ids, "Sync Read request")
-            # Keep reading after a failure: later packets may already be buffered, and each one names a motor.
-            for motor_id in ids:
-                with self._sdk_guard(motor_id, "Sync Read"):
-                    data, result, error = ph.readRx(self.port, motor_id, size)
-                if result == COMM_RX_TIMEOUT:
-                    silent.append(motor_id)
-                elif result != COMM_SUCCESS or len(data) != size:
-                    corrupt.append(motor_id)
+            pending = set(ids)
+            while pending:
+                rx, result = ph.rxPacket(self.port, False)
+                if result == COMM_RX_TIMEOUT or len(rx) <= STATUS_LENGTH_INDEX + 1:
+                    break
+                motor_id = rx[STATUS_ID_INDEX]
+                length = rx[STATUS_LENGTH_INDEX] | rx[STATUS_LENGTH_INDEX + 1] << 8
+                if motor_id in pending and length == expected_length:
+                    pending.discard(motor_id)
+                    if result == COMM_SUCCESS:
+                        replies[motor_id] = Reply(rx[STATUS_ERROR_INDEX], bytes(rx[STATUS_PARAMS_INDEX:][:size]))
+                    else:
+                        corrupt.append(motor_id)
                 else:
-                    replies[motor_id] = Reply(int(error), bytes(data))
+                    if result == COMM_SUCCESS:
+                        self._stray(rx, "Sync Read")
+                    if self.port.isPacketTimeout():
+                        break  # only stray packets until the deadline (see read())
+            silent = [i for i in ids if i in pending]
             if silent:
                 raise MotorNoReply(silent, f"no status packet to Sync Read ({len(replies)} answered)")
             if corrupt:
@@ -301,13 +286,43 @@ class MotorLink:
     def sync_writer(self, register: Register, motor_ids: Sequence[int]) -> SyncWriter:
         return SyncWriter(self, register, motor_ids)
 
+    # --- costs ----------------------------------------------------------------------------------------------
+
+    def single_timeout_s(self) -> float:
+        """How long a ping or a small read of a silent motor takes to fail, including the resynchronisation a
+        previous failure has left pending (see :meth:`resync_cost_s`)."""
+        request = INSTRUCTION_PACKET_OVERHEAD + _READ_PARAMS
+        return self.resync_cost_s() + self._reply_timeout_s(request, STATUS_PACKET_OVERHEAD + _PING_DATA_SIZE)
+
+    def group_read_timeout_s(self, n_motors: int, size: int, *, fast: bool) -> float:
+        """How long a (Fast) Sync Read of ``n_motors`` x ``size`` bytes takes to fail when a motor is silent,
+        including any pending resynchronisation."""
+        request = INSTRUCTION_PACKET_OVERHEAD + _READ_PARAMS + n_motors
+        reply = (
+            FAST_REPLY_HEAD + n_motors * (size + FAST_SEGMENT_OVERHEAD)
+            if fast
+            else n_motors * (STATUS_PACKET_OVERHEAD + size)
+        )
+        return self.resync_cost_s() + self._reply_timeout_s(request, reply)
+
+    def resync_cost_s(self) -> float:
+        """The longest the next transaction may first wait for a quiet line, after a lost or garbled reply (else 0)."""
+        return self._max_discard_s if self._reply_may_be_late else 0.0
+
+    def _reply_timeout_s(self, tx_bytes: int, rx_bytes: int) -> float:
+        # The deadline LowLatencyPortHandler sets; a different port handler (the benchmark's stock one) has its
+        # own, so these are estimates there.
+        return reply_timeout_s(tx_bytes, rx_bytes, self.baudrate, self._latency_timer_s, self._reply_margin_s)
+
     # --- result mapping -------------------------------------------------------------------------------------
 
     @contextmanager
     def transaction(self, motor_ids: int | Sequence[int], what: str) -> Iterator[None]:
         """Count one instruction packet, translate what the SDK or pyserial throw, and count the failure."""
         self.counters.transactions += 1
-        self.last_transaction_s = time.monotonic()
+        sent_s = time.monotonic()
+        for motor_id in (motor_ids,) if isinstance(motor_ids, int) else motor_ids:
+            self.last_sent_s[motor_id] = sent_s
         try:
             with self._sdk_guard(motor_ids, what):
                 if self._reply_may_be_late:
@@ -329,6 +344,7 @@ class MotorLink:
         failure, so that a failing read reports without waiting and a tick with no next transaction pays nothing.
         """
         self._reply_may_be_late = False
+        self.counters.resyncs += 1
         give_up_s = time.monotonic() + self._max_discard_s
         quiet_ms = self._quiet_s * 1000.0
         self.port.clearPort()
@@ -341,6 +357,10 @@ class MotorLink:
                 self.port.setPacketTimeoutMillis(quiet_ms)
         if dropped:
             log.debug("%s: dropped %d late bytes before the next request", self.port_name, dropped)
+
+    def _stray(self, rx: Sequence[int], what: str) -> None:
+        self.counters.stray_packets += 1
+        log.debug("%s: %s: dropped a stray status packet from ID %d", self.port_name, what, rx[STATUS_ID_INDEX])
 
     @contextmanager
     def _sdk_guard(self, motor_ids: int | Sequence[int], what: str) -> Iterator[None]:

@@ -33,13 +33,11 @@ import serial
 from dynamixel_sdk import PortHandler
 
 from drivers.errors import PortError
+from drivers.wire import wire_time_s
 
 log = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
-
-BITS_PER_BYTE = 10
-"""Start bit, 8 data bits, stop bit."""
 
 DEFAULT_MARGIN_S = 0.004
 """Slack for the motor's own processing time and the host's scheduling jitter: a few ms of jitter is normal for
@@ -54,8 +52,7 @@ def reply_timeout_s(
     tx_bytes: int, rx_bytes: int, baudrate: int, latency_timer_s: float, margin_s: float = DEFAULT_MARGIN_S
 ) -> float:
     """Seconds to wait for a reply of ``rx_bytes`` after sending ``tx_bytes``: wire time, adapter latency, margin."""
-    wire_s = (tx_bytes + rx_bytes) * BITS_PER_BYTE / baudrate
-    return wire_s + 2.0 * latency_timer_s + margin_s
+    return wire_time_s(tx_bytes + rx_bytes, baudrate) + 2.0 * latency_timer_s + margin_s
 
 
 class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is untyped
@@ -100,7 +97,7 @@ class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is un
         self._poller = select.poll()
         self._poller.register(self.ser.fileno(), select.POLLIN | select.POLLPRI)
         self.is_open = True
-        self.tx_time_per_byte = BITS_PER_BYTE * _MS_PER_S / self.baudrate
+        self.tx_time_per_byte = wire_time_s(1, self.baudrate) * _MS_PER_S
         self.clearPort()
         return True
 

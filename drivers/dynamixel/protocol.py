@@ -6,8 +6,9 @@ Wire format (e-Manual, Protocol 2.0)::
     status       FF FF FD 00 | ID | LEN_L LEN_H | 55   | ERR params... | CRC_L CRC_H     LEN = len(params) + 4
 
 LEN counts the stuffed bytes, and the CRC covers the stuffed packet, so a receiver checks the CRC first and
-unstuffs afterwards. The fake motor bus speaks through this module; the real driver uses dynamixel-sdk's own
-codec, and the tests cross-check the two.
+unstuffs afterwards. The fake motor bus speaks through this module; the real driver sends and receives through
+dynamixel-sdk's own codec, and uses this module's layout constants and :func:`parse_fast_sync_reply` on what the
+SDK hands it. The tests cross-check the two.
 """
 
 from __future__ import annotations
@@ -29,6 +30,23 @@ MIN_INSTRUCTION_LENGTH: Final = 3
 """The smallest LEN: instruction byte and CRC."""
 DEFAULT_MAX_LENGTH: Final = 1024
 """Largest LEN the parser accepts; dynamixel-sdk's own packet buffers are this size."""
+
+# Byte positions in a status packet (FF FF FD 00 ID LEN_L LEN_H 55 ERR params CRC_L CRC_H), as received.
+STATUS_ID_INDEX: Final = 4
+STATUS_LENGTH_INDEX: Final = 5
+STATUS_INSTRUCTION_INDEX: Final = 7
+STATUS_ERROR_INDEX: Final = 8
+STATUS_PARAMS_INDEX: Final = 9
+STATUS_LENGTH_OVERHEAD: Final = 4
+"""LEN of a status packet counts the instruction, error and CRC bytes besides its parameters."""
+INSTRUCTION_PACKET_OVERHEAD: Final = _HEADER_AND_LENGTH + 1 + _CRC_SIZE
+"""Bytes of an instruction packet besides its parameters: header, ID, LEN, instruction, CRC."""
+STATUS_PACKET_OVERHEAD: Final = INSTRUCTION_PACKET_OVERHEAD + 1
+"""Bytes of a status packet besides its data: the same plus the error byte."""
+FAST_REPLY_HEAD: Final = _HEADER_AND_LENGTH + 1
+"""A fast read reply's bytes before its first segment: header, ID (broadcast), LEN, 0x55."""
+FAST_SEGMENT_OVERHEAD: Final = 2 + _CRC_SIZE
+"""Each segment of a fast read reply carries ERR, ID, the data and a running CRC."""
 
 
 def _crc_table() -> tuple[int, ...]:
@@ -150,7 +168,7 @@ def build_fast_read_reply(entries: Sequence[FastReplyEntry], length: int | None 
     """
     if not entries:
         raise FrameError("a fast read reply needs at least one motor")
-    body_length = sum(len(e.data) + 4 for e in entries)
+    body_length = sum(len(e.data) + FAST_SEGMENT_OVERHEAD for e in entries)
     declared = 1 + body_length if length is None else length
     out = bytearray(HEADER + bytes((BROADCAST_ID, declared & 0xFF, declared >> 8, Instruction.STATUS)))
     crc = crc16(out)
@@ -162,6 +180,67 @@ def build_fast_read_reply(entries: Sequence[FastReplyEntry], length: int | None 
         out += crc.to_bytes(2, "little")
         crc = crc16(out[-2:], crc)
     return bytes(out)
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """One motor's answer to a read: the status packet's error byte and the data bytes."""
+
+    error: int
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class FastReplyDefect:
+    """Where a Fast Sync Read reply stops being usable."""
+
+    index: int
+    """Position in the requested ID list of the first motor whose segment is missing or damaged."""
+    missing: bool
+    """True when the segment never arrived, False when it arrived damaged."""
+    reason: str
+
+
+def parse_fast_sync_reply(
+    rx: Sequence[int], ids: Sequence[int], size: int, *, check_segment_crcs: bool
+) -> tuple[dict[int, Reply], FastReplyDefect | None]:
+    """Split a Fast Sync Read reply (as :func:`build_fast_read_reply` lays it out) into per-motor replies,
+    locating the first bad segment.
+
+    With ``check_segment_crcs`` every segment's running CRC is checked: needed only for a reply whose packet CRC
+    failed, since a good packet CRC covers every byte before it.
+    """
+    replies: dict[int, Reply] = {}
+    if (
+        len(rx) <= STATUS_INSTRUCTION_INDEX
+        or rx[STATUS_ID_INDEX] != BROADCAST_ID
+        or rx[STATUS_INSTRUCTION_INDEX] != Instruction.STATUS
+    ):
+        return replies, FastReplyDefect(0, len(rx) == 0, "no Fast Sync Read status packet")
+    running_crc, crc_from = 0, 0
+    stride = size + FAST_SEGMENT_OVERHEAD
+    for index, motor_id in enumerate(ids):
+        start = FAST_REPLY_HEAD + index * stride
+        crc_at = start + 2 + size
+        if crc_at + _CRC_SIZE > len(rx):
+            return replies, FastReplyDefect(index, True, f"reply ended before motor {motor_id}'s data")
+        if rx[start + 1] != motor_id:
+            # A motor that stays silent leaves out its segment: the next one belongs to a later motor.
+            skipped = rx[start + 1] in ids[index + 1 :]
+            return replies, FastReplyDefect(
+                index, skipped, f"no segment from motor {motor_id} (found ID {rx[start + 1]})"
+            )
+        if check_segment_crcs:
+            # The running CRC runs from the first header byte up to each segment's CRC, earlier CRCs included.
+            running_crc = crc16(bytes(rx[crc_from:crc_at]), running_crc)
+            crc_from = crc_at
+            if running_crc != rx[crc_at] | rx[crc_at + 1] << 8:
+                return replies, FastReplyDefect(index, False, f"CRC mismatch in motor {motor_id}'s segment")
+        replies[motor_id] = Reply(rx[start], bytes(rx[start + 2 : crc_at]))
+    expected_length = FAST_REPLY_HEAD + len(ids) * stride
+    if len(rx) != expected_length:
+        return replies, FastReplyDefect(len(ids) - 1, False, f"reply is {len(rx)} bytes, expected {expected_length}")
+    return replies, None
 
 
 def corrupt_crc(frame: bytes) -> bytes:

@@ -25,7 +25,12 @@ class WinchMotorSettings:
     id: int = setting(doc="Dynamixel ID of this winch's motor", ge=0, le=252)
     sign: int = setting(1, doc="+1 or -1: turns the motor's positive direction into paying tendon out", choices=(-1, 1))
     zero_position_rad: float = setting(
-        0.0, unit="rad", doc="calibrated motor angle (multi-turn) at which the tendon has zero_length_m"
+        0.0,
+        unit="rad",
+        doc=(
+            "calibrated motor angle (multi-turn) at which the tendon has zero_length_m; a reboot through goatd "
+            "keeps it valid, a power cycle of the motor needs a new calibration"
+        ),
     )
     zero_length_m: float = setting(0.30, unit="m", doc="tendon length at the calibrated zero angle", ge=0.0)
 
@@ -82,7 +87,19 @@ class MotorsSettings:
         ge=0.0,
         le=0.05,
     )
-    retries: int = setting(2, doc="extra attempts of a failed read within one control tick", ge=0, le=10)
+    retries: int = setting(
+        2, doc="extra attempts of a failed read within one control tick, as far as read_budget_s allows", ge=0, le=10
+    )
+    read_budget_s: float = setting(
+        0.03,
+        unit="s",
+        doc=(
+            "longest a failing read of all motors may take, retries, fallback and diagnosis included (a step "
+            "starts only if it fits); 30 ms allows one retry inside a 20 Hz tick; use about 8 ms at 100 Hz"
+        ),
+        gt=0.0,
+        le=1.0,
+    )
     bus_watchdog_s: float = setting(
         0.1,
         unit="s",

@@ -26,6 +26,7 @@ class FaultInjector:
         self._silent: set[int] = set()
         self._corrupt: Counter[int] = Counter()
         self._delay_s: dict[int, float] = {}
+        self._strays: list[tuple[int, int]] = []
         self._on_hardware_error = on_hardware_error
         self._on_disconnect = on_disconnect
 
@@ -53,6 +54,13 @@ class FaultInjector:
             else:
                 self._delay_s.pop(motor_id, None)
 
+    def stray_replies(self, from_id: int, count: int = 1) -> None:
+        """Before the next reply of any motor, the bus sends ``count`` stray status packets from ``from_id``
+        (well-formed ping replies, as late answers to earlier requests would be), all at once: a large ``count``
+        stands for a babbling device whose packets queued up in the adapter while the host was held up."""
+        with self._lock:
+            self._strays.append((from_id, count))
+
     def set_hardware_error(self, motor_id: int, bits: int) -> None:
         """Raise Hardware Error Status bits (register 70): torque drops and stays off until a Reboot."""
         self._on_hardware_error(motor_id, bits)
@@ -62,11 +70,12 @@ class FaultInjector:
         self._on_disconnect()
 
     def clear(self) -> None:
-        """Forget silence, corruption and delays (hardware errors stay until the motor is rebooted)."""
+        """Forget silence, corruption, delays and pending strays (hardware errors stay until the motor is rebooted)."""
         with self._lock:
             self._silent.clear()
             self._corrupt.clear()
             self._delay_s.clear()
+            self._strays.clear()
 
     # --- used by the bus -----------------------------------------------------------------------------------
 
@@ -81,6 +90,12 @@ class FaultInjector:
                 return False
             self._corrupt[motor_id] -= 1
             return True
+
+    def take_strays(self) -> list[tuple[int, int]]:
+        """The stray packets to send before the next reply, as (from ID, count); uses them up."""
+        with self._lock:
+            strays, self._strays = self._strays, []
+            return strays
 
     def extra_delay_s(self, motor_id: int) -> float:
         with self._lock:

@@ -40,8 +40,10 @@ from drivers.dynamixel.control_table import (
     BROADCAST_ID,
     FAST_SYNC_READ_MIN_FIRMWARE,
     MAX_ID,
+    REGISTERS,
     XM430_W350_MODEL,
     Instruction,
+    encode_register,
 )
 from drivers.dynamixel.protocol import FastReplyEntry, Packet, PacketParser
 from drivers.errors import FrameError, PortError
@@ -58,6 +60,9 @@ _POLL_S: Final = 0.010
 _ACTIVE_CLIENT_S: Final = 1.0
 """While instructions arrived this recently, the plant is kept current between packets (see :meth:`_serve`)."""
 _JOIN_TIMEOUT_S: Final = 2.0
+
+_STRAY_PING_DATA: Final = encode_register(REGISTERS["model_number"], XM430_W350_MODEL) + bytes((46,))
+"""What a stray packet carries: an XM430-W350's answer to a ping (model number, firmware version)."""
 
 # Status Return Level (register 68): 0 answers Ping only, 1 also reads, 2 everything.
 _READS: Final = frozenset(
@@ -243,6 +248,8 @@ class FakeXM430Bus:
         return self._send(replies)
 
     def _send(self, replies: list[_Reply]) -> bool:
+        if replies and not self._send_strays():
+            return False
         for reply in replies:
             if self._stop.wait(reply.delay_s):
                 return False
@@ -250,6 +257,21 @@ class FakeXM430Bus:
                 self._port.write(reply.frame)
             except (PortError, OSError):
                 return False
+        return True
+
+    def _send_strays(self) -> bool:
+        """Send the injected stray packets at once, unpaced: they stand for bytes already queued in the adapter."""
+        strays = self.faults.take_strays()
+        if not strays:
+            return True
+        data = b"".join(protocol.build_status(from_id, OK, _STRAY_PING_DATA) * count for from_id, count in strays)
+        baudrate, self._port.baudrate = self._port.baudrate, None
+        try:
+            self._port.write(data)
+        except (PortError, OSError):
+            return False
+        finally:
+            self._port.baudrate = baudrate
         return True
 
     def _handle(self, packet: Packet, arrived_after_s: float, heard_s: float) -> list[_Reply]:
@@ -322,7 +344,8 @@ class FakeXM430Bus:
         replies: list[_Reply] = []
         # Broadcast: every motor answers, in ID order, each after its own return delay.
         for motor in self._targets(packet):
-            info = motor.model_number.to_bytes(2, "little") + bytes((motor.firmware_version,))
+            info = encode_register(REGISTERS["model_number"], motor.model_number)
+            info += encode_register(REGISTERS["firmware_version"], motor.firmware_version)
             replies += self._status(motor, packet.instruction, OK, info)
         return replies
 

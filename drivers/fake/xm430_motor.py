@@ -25,6 +25,8 @@ from drivers.dynamixel.control_table import (
     XM430_W350,
     OperatingMode,
     Register,
+    decode_register,
+    encode_register,
     register_at,
 )
 from drivers.fake.motor_plant import MotorCommand, MotorPresent
@@ -48,17 +50,6 @@ _RETURN_DELAY_MAX: Final = 254
 
 _Lookup = Callable[[str], int]
 """A register's value by name, in the table as a pending write would leave it."""
-
-
-def decode(register: Register, raw: bytes) -> int:
-    return int.from_bytes(raw, "little", signed=register.signed)
-
-
-def encode(register: Register, value: int) -> bytes:
-    """Little-endian bytes of ``value``, saturated to what the register can hold."""
-    bits = 8 * register.size
-    low, high = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if register.signed else (0, (1 << bits) - 1)
-    return max(low, min(high, value)).to_bytes(register.size, "little", signed=register.signed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,14 +83,17 @@ class FakeXM430:
 
     def value(self, name: str) -> int:
         register = REGISTERS[name]
-        return decode(register, bytes(self._table[register.address : register.address + register.size]))
+        return decode_register(register, self._table, register.address)
 
     def set_value(self, name: str, value: int) -> None:
         """Store a value with no access rule applied (the bench's and tests' backdoor)."""
         self._put(REGISTERS[name], value)
 
     def _put(self, register: Register, value: int) -> None:
-        self._table[register.address : register.address + register.size] = encode(register, value)
+        # Saturated, as the firmware stores a physical quantity that outgrows its register.
+        self._table[register.address : register.address + register.size] = encode_register(
+            register, value, saturate=True
+        )
 
     @property
     def hardware_error(self) -> int:
@@ -298,7 +292,7 @@ class FakeXM430:
 
         def new(name: str) -> int:
             reg = REGISTERS[name]
-            return decode(reg, bytes(candidate[reg.address : reg.address + reg.size]))
+            return decode_register(reg, candidate, reg.address)
 
         names = registers.keys()
         watchdog_tripped = self.value("bus_watchdog") == _WATCHDOG_TRIPPED
