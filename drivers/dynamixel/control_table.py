@@ -160,16 +160,24 @@ class Instruction(IntEnum):
 ALERT_BIT: Final = 0x80
 """Set in a status packet's error byte while the Hardware Error Status register is non-zero."""
 
+
+class StatusError(IntEnum):
+    """Low 7 bits of a status packet's error byte: an error number, not a bit field."""
+
+    OK = 0
+    RESULT_FAIL = 1
+    INSTRUCTION_ERROR = 2
+    CRC_ERROR = 3
+    DATA_RANGE_ERROR = 4
+    DATA_LENGTH_ERROR = 5
+    DATA_LIMIT_ERROR = 6
+    ACCESS_ERROR = 7
+
+
 STATUS_ERRORS: Final[dict[int, str]] = {
-    1: "result fail",
-    2: "instruction error",
-    3: "CRC error",
-    4: "data range error",
-    5: "data length error",
-    6: "data limit error",
-    7: "access error",
+    e.value: e.name.replace("_", " ").lower().replace("crc", "CRC") for e in StatusError if e
 }
-"""Low 7 bits of a status packet's error byte: an error number, not a bit field."""
+"""Each error number by name, as messages show it ("data range error")."""
 
 HARDWARE_ERROR_BITS: Final[dict[int, str]] = {
     0: "input voltage error",

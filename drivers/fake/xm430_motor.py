@@ -25,20 +25,21 @@ from drivers.dynamixel.control_table import (
     XM430_W350,
     OperatingMode,
     Register,
+    StatusError,
     decode_register,
     encode_register,
     register_at,
 )
 from drivers.fake.motor_plant import MotorCommand, MotorPresent
 
-# Error numbers of a status packet (low 7 bits of its error byte).
-OK: Final = 0
-RESULT_FAIL: Final = 1
-INSTRUCTION_ERROR: Final = 2
-DATA_RANGE_ERROR: Final = 4
-DATA_LENGTH_ERROR: Final = 5
-DATA_LIMIT_ERROR: Final = 6
-ACCESS_ERROR: Final = 7
+# The error numbers the emulated firmware answers with, by their short names.
+OK: Final = StatusError.OK
+RESULT_FAIL: Final = StatusError.RESULT_FAIL
+INSTRUCTION_ERROR: Final = StatusError.INSTRUCTION_ERROR
+DATA_RANGE_ERROR: Final = StatusError.DATA_RANGE_ERROR
+DATA_LENGTH_ERROR: Final = StatusError.DATA_LENGTH_ERROR
+DATA_LIMIT_ERROR: Final = StatusError.DATA_LIMIT_ERROR
+ACCESS_ERROR: Final = StatusError.ACCESS_ERROR
 
 _GOAL_REGISTERS: Final = frozenset({"goal_pwm", "goal_current", "goal_velocity", "goal_position"})
 _OPERATING_MODES: Final = frozenset(int(m) for m in OperatingMode)
