@@ -14,11 +14,12 @@ Failure handling, all bounded:
   a further step starts only if it can fail and still end by then (its reply timeout, plus the quiet line the
   link awaits after a failure). Each reply timeout is its wire time + 2 latency-timer periods +
   ``settings.reply_margin_s`` (:mod:`drivers.dynamixel.port`), about 6-7 ms at 1 Mbit/s with a 1 ms latency timer
-  and the default 4 ms margin, so with the default 8 ms budget a silent motor costs one attempt per tick; a
-  Sync Read the budget left out is tried first on the next tick;
-* motors that gave no reply are remembered: until they are re-checked (the next tick, then after 50 ms, doubling
-  to once a second) :meth:`~DynamixelBus.read` raises :class:`~drivers.errors.MotorNoReply` naming them without
-  touching the bus; a re-check that succeeds resumes normal reads at once;
+  and the default 4 ms margin: the default 30 ms budget (a 20 Hz tick) allows one retry, while an 8 ms budget (for
+  100 Hz) leaves a silent motor one attempt per tick; a Sync Read the budget left out is tried first on the next
+  tick;
+* motors that gave no reply are remembered: the per-tick read is still tried every tick (so a motor that answers
+  again is noticed at once), but the diagnosis pings are repeated only every ``SILENT_RECHECK_S``; meanwhile
+  :meth:`~DynamixelBus.read` raises :class:`~drivers.errors.MotorNoReply` naming the known-silent motors;
 * after a lost or garbled reply the link resynchronises before its next request (flush, then wait for a quiet
   line: :meth:`~drivers.dynamixel.link.MotorLink.transaction`), so a late reply is never taken for a newer
   one and normal reads resume by themselves as soon as the motors answer again;
