@@ -17,8 +17,8 @@ run: $(STAMP)
 	$(BIN)/goatd demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check goatd drivers policy tests benchmarks
-	$(BIN)/ruff format --check goatd drivers policy tests benchmarks
+	$(BIN)/ruff check goatd drivers policy bench tests benchmarks
+	$(BIN)/ruff format --check goatd drivers policy bench tests benchmarks
 
 typecheck: $(STAMP)
 	$(BIN)/mypy

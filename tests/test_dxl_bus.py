@@ -45,10 +45,16 @@ WINCH_IDS = (21, 22)
 
 
 def settings_for(fake: FakeXM430Bus, **changes: object) -> MotorsSettings:
-    # The emulator shares this process and a possibly loaded CI machine: 10 ms of assumed adapter latency
-    # (timeouts of ~23 ms) keeps scheduling hiccups from passing for faults, and a read budget that room for every
-    # retry, the fallback and the diagnosis. Timing and budget tests pass their own.
-    base: dict[str, object] = {"port": fake.path, "latency_timer_s": 0.010, "read_budget_s": 0.5}
+    # The emulator shares this process (and its GIL) on a possibly loaded CI machine, where whole-process stalls
+    # of ~50 ms were seen: the longest adapter latency and a 20 ms margin (reply timeouts of ~52 ms) keep such
+    # hiccups from passing for faults, and the read budget has room for every retry, the fallback and the
+    # diagnosis. Timing and budget tests pass their own.
+    base: dict[str, object] = {
+        "port": fake.path,
+        "latency_timer_s": 0.016,
+        "reply_margin_s": 0.02,
+        "read_budget_s": 1.0,
+    }
     return dataclasses.replace(MotorsSettings(), **(base | changes))  # type: ignore[arg-type]
 
 
@@ -263,7 +269,7 @@ def test_silent_motor_is_named(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
 def test_silent_motor_costs_one_attempt_within_the_default_budget(fake: FakeXM430Bus) -> None:
     # Default timing (1 ms latency timer, 4 ms margin, 8 ms budget): a Fast Sync Read that times out takes ~6 ms,
     # so nothing else fits in the budget: no retry, no fallback, no diagnosis pings (which used to cost ~85 ms).
-    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, reply_margin_s=0.004, read_budget_s=0.008)) as bus:
         cycle(bus)
         settle(bus)  # the Sync Write has no reply: let the emulator take it before counting
         fake.faults.silence(13)
@@ -280,7 +286,7 @@ def test_silent_motor_costs_one_attempt_within_the_default_budget(fake: FakeXM43
 
 
 def test_known_silent_motor_costs_one_read_per_tick_and_is_noticed_when_back(fake: FakeXM430Bus) -> None:
-    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, reply_margin_s=0.004, read_budget_s=0.008)) as bus:
         cycle(bus)
         settle(bus)
         fake.faults.silence(13)
@@ -318,7 +324,7 @@ def test_diagnosis_pings_are_not_repeated_while_a_motor_is_known_silent(fake: Fa
 def test_fast_read_fallback_survives_a_budget_too_small_for_it(fake: FakeXM430Bus) -> None:
     # With the default budget the Sync Read fallback does not fit after a Fast Sync Read timed out: it is tried
     # first on the next tick instead, so a motor that ignores Fast Sync Read still moves the bus to Sync Read.
-    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, read_budget_s=0.008)) as bus:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.001, reply_margin_s=0.004, read_budget_s=0.008)) as bus:
         fake.set_firmware(14, 44)
         samples = 0
         for _ in range(4 * FAST_FAILURES_BEFORE_FALLBACK):
@@ -351,7 +357,7 @@ def test_persistent_corruption_names_the_motor(fake: FakeXM430Bus, bus: Dynamixe
 
 
 def test_late_reply_is_no_reply_then_recovers(fake: FakeXM430Bus) -> None:
-    with DynamixelBus(settings_for(fake, latency_timer_s=0.003)) as bus:
+    with DynamixelBus(settings_for(fake, latency_timer_s=0.003, reply_margin_s=0.004)) as bus:
         # Later than the whole read() with its retries and diagnosis (~80 ms here), so no stale byte lands in
         # it. The emulator holds the whole bus while a reply is late, so every motor looks silent meanwhile.
         fake.faults.delay_replies(14, 0.3)
@@ -386,7 +392,10 @@ def test_reads_resynchronise_by_themselves_after_late_replies_and_a_stalled_emul
     plant = SteppedPlant()
     period_s, cycles, recovery_cycles = 0.03, 45, 4
     # A read budget with room for one retry at these timeouts (~24 ms, after up to 72 ms waiting for a quiet line).
-    with FakeXM430Bus(plant=plant) as fake, DynamixelBus(settings_for(fake, read_budget_s=0.15)) as bus:
+    with (
+        FakeXM430Bus(plant=plant) as fake,
+        DynamixelBus(settings_for(fake, latency_timer_s=0.010, reply_margin_s=0.004, read_budget_s=0.15)) as bus,
+    ):
         cycle(bus)
         faulty = set(range(8, 14))  # replies 50 ms late: past every deadline, they arrive during later requests
         stall_at = 24  # the emulator thread is held up 80 ms once

@@ -254,6 +254,10 @@ def test_silent_motor_times_out_and_fails_the_group(sdk: Sdk, bus: FakeXM430Bus)
     for i in IDS:
         group.addParam(i)
     assert group.txRxPacket() == COMM_RX_TIMEOUT
+    # The motors after the silent one still answer the Sync Read after the SDK gave up: let them finish and drop
+    # their packets, or the next read takes them for its own (and dynamixel-sdk indexes past a short one).
+    time.sleep(0.1)
+    sdk.port.clearPort()
     assert group.fastSyncRead() == COMM_RX_CORRUPT  # the shared packet arrives short
     bus.faults.silence(12, silent=False)
     assert group.fastSyncRead() == COMM_SUCCESS

@@ -1,0 +1,171 @@
+"""Every number the GOAT model is built from, each with where it comes from.
+
+Sources are marked in the comments:
+  [paper]  the state-estimation paper (shared/seeds/000_43000c4a416c8454.txt) and the issue's summary of it;
+  [XM430]  ROBOTIS' XM430-W350 e-Manual figures at 12 V;
+  [matl]   handbook material values;
+  [model]  a modelling choice, with the reason it was made, where the robot's own value is not published.
+Values marked [model] are the first thing to re-measure on the real robot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+_RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+
+@dataclass(frozen=True)
+class GoatParams:
+    # --- Simulation -------------------------------------------------------------------------------------------
+    # [model] 2 ms keeps the stiffest rod-bending mode (a few hundred rad/s, see rod_armature_kg_m2) well inside the
+    # stability limit of MuJoCo's semi-implicit stepping, and gives 10 steps per 20 Hz robot-log sample.
+    timestep_s: float = 0.002
+    # [model] implicitfast integrates the velocity servos and joint damping implicitly, which is what lets a
+    # stiff wheel velocity loop sit on a wheel of a few grams at 2 ms.
+    integrator: str = "implicitfast"
+    gravity_m_s2: float = 9.81
+
+    # --- Frame: two fibreglass rods, each closed into a loop --------------------------------------------------
+    # [paper] "the overall span of the robot that has a diameter of 1 meter when in circular form".
+    ring_diameter_m: float = 1.0
+    # [model] 16 capsules per rod: 4 between neighbouring wheels, enough to bend into the rover's tight front and
+    # rear arcs, few enough that the file of tests runs in seconds. Must be a multiple of 4 so that each wheel and
+    # each winch anchor sits on a node (see mjcf.py).
+    rod_segments: int = 16
+    # [model] not published; 6 mm solid rod puts the winch force needed for the rover shape (~100 N) well under
+    # the winch's stall force and keeps the circle round under the payload's weight.
+    rod_diameter_m: float = 0.006
+    # [matl] pultruded E-glass/epoxy rod, axial modulus 30-40 GPa.
+    rod_youngs_modulus_pa: float = 35e9
+    # [matl] glass-fibre composite, 1.8-2.0 g/cm^3.
+    rod_density_kg_m3: float = 1900.0
+    # [model] the two rods are clamped one above the other at each wheel mount; this is their centre spacing.
+    rod_stack_gap_m: float = 0.02
+    # [model] fibreglass damps little; this value settles a bending wave within about a second so that shapes can
+    # be measured after a short wait, while staying far below the bending stiffness's time scale (d/k ~ 10 ms).
+    rod_joint_damping_n_m_s_rad: float = 0.1
+    # [model] numerical, not physical: extra rotor inertia on each rod joint lowers the highest chain mode so that
+    # the 2 ms step stays stable when a winch cable pulls a rod node hard (1e-4 diverged there, 4e-4 held; 1e-3
+    # leaves margin). It is ~10x a segment's own inertia, so fast bending waves are slower than on the real rod;
+    # quasi-static shapes, which is what the winches and the estimator's shape targets are, do not change.
+    rod_armature_kg_m2: float = 1e-3
+    # [matl] glass-fibre on concrete/lab floor.
+    rod_ground_friction: float = 0.5
+
+    # --- Wheels and their motors ------------------------------------------------------------------------------
+    # [paper] four wheels equidistant around the ring: front-left, rear-left, rear-right, front-right, i.e. at
+    # 45, 135, 225 and 315 degrees from the robot's forward axis.
+    wheel_azimuths_deg: tuple[float, float, float, float] = (45.0, 135.0, 225.0, 315.0)
+    # [model] rimless spoked wheel; the spoke-tip radius is not published. 0.12 m puts the ring 12 cm off the
+    # ground, which leaves the hanging payload room to sag below the ring without touching down.
+    wheel_radius_m: float = 0.12
+    # [model] spokes of a rimless wheel; 8 keeps the ride height ripple (r(1 - cos(pi/8)) ~ 8 mm) small.
+    wheel_spoke_count: int = 8
+    wheel_spoke_diameter_m: float = 0.012
+    # [model] 3D-printed hub and spokes.
+    wheel_mass_kg: float = 0.06
+    # [model] the wheel sits outboard of its motor so that it clears the rods.
+    wheel_outboard_offset_m: float = 0.05
+    # [matl] rubber-tipped spokes on a lab floor: sliding ~1, with small torsional and rolling resistance.
+    wheel_friction: tuple[float, float, float] = (1.0, 0.01, 0.001)
+    # [XM430] 82 g, 28.5 x 46.5 x 34 mm.
+    motor_mass_kg: float = 0.082
+    motor_size_m: tuple[float, float, float] = (0.034, 0.0285, 0.0465)
+    # [XM430] stall torque at 12 V.
+    motor_stall_torque_n_m: float = 4.1
+    # [XM430] no-load speed at 12 V.
+    motor_no_load_speed_rpm: float = 46.0
+    # [model] proportional gain of the velocity servo. Torque saturates at the stall torque, so the gain only sets
+    # how stiffly the wheel tracks below saturation; the motor's own velocity-loop dynamics are the sensors item's.
+    wheel_velocity_gain_n_m_s_rad: float = 2.0
+
+    # --- Payload ----------------------------------------------------------------------------------------------
+    # [paper] "a payload of up to 2 kg (battery, computer, IMU, the two winches)"; the model takes the maximum.
+    payload_mass_kg: float = 2.0
+    # [model] a box housing a battery, a single-board computer and two winches.
+    payload_size_m: tuple[float, float, float] = (0.20, 0.15, 0.07)
+    # [model] where the payload's centre is placed at build time, below the plane of the wheel axles; the cords'
+    # free length is taken from this pose, so the payload settles a little lower under its weight.
+    payload_sag_m: float = 0.04
+    # [model] the payload hangs from four cords, one from each bottom corner up to a wheel mount (a symmetric
+    # four-point load, which a ring carries almost without changing shape; from the bottom so that the cords rise
+    # steeply enough to carry the weight without a large inward pull), and is pulled sideways only by the two
+    # winch cables. The cords are
+    # tension-only springs (a deadband up to their free length); this stiffness is that of a braided cord plus
+    # its knots, and is stiff enough that the payload's sag grows only a centimetre or two under its weight.
+    cord_stiffness_n_m: float = 3000.0
+    cord_damping_n_s_m: float = 10.0
+
+    # --- Winches ----------------------------------------------------------------------------------------------
+    # [paper] two winches on the payload reel tendons in and out; [XM430] they are the bus's two further XM430s.
+    # [model] spool radius 2 cm: stall force 4.1 N·m / 0.02 m = 205 N, full reel-in speed 46 rpm x 2 cm ~ 0.1 m/s.
+    winch_spool_radius_m: float = 0.02
+    # [model] stiffness of the winch cable and its position hold: Dyneema line is much stiffer, the motor's
+    # position loop is what gives way; 5 kN/m holds the rover shape to a few millimetres.
+    winch_cable_stiffness_n_m: float = 5000.0
+    # [model] kept low: the cable pulls on a rod node of a few tens of grams, and more damping than this makes the
+    # one-sided (clamped) winch force ring at the 2 ms step.
+    winch_cable_damping_n_s_m: float = 2.0
+    # [model] each winch cable runs from the upper rod's side node, round the winch's spool on the payload, to the
+    # lower rod's side node. Its paid-out length in the circle is the geometric length plus this slack, so that the
+    # circle is held by the rods alone, and the shortest length the winch may reel to (the rover and beyond).
+    winch_circle_slack_m: float = 0.02
+    winch_min_length_m: float = 0.15
+    # [model] measured on this model, not the robot: paying both cables out to this length narrows the width
+    # between the left and right motor pairs (the paper's W) from 0.70 m to about 0.51 m, the rover's ~0.5 m.
+    winch_rover_length_m: float = 0.30
+
+    # --- Ground -----------------------------------------------------------------------------------------------
+    # [model] the ground plane's pitch about the world y axis; positive tilts it so that +x runs downhill. The
+    # paper's robot rolls down slopes as a sphere; flat ground is the default.
+    ground_slope_rad: float = 0.0
+
+    # --- Contact ----------------------------------------------------------------------------------------------
+    # [matl] a payload box sliding on the floor if it ever touches down.
+    payload_ground_friction: float = 0.6
+
+    # --- Derived values ---------------------------------------------------------------------------------------
+    @property
+    def ring_radius_m(self) -> float:
+        return self.ring_diameter_m / 2.0
+
+    @property
+    def segment_angle_rad(self) -> float:
+        return 2.0 * math.pi / self.rod_segments
+
+    @property
+    def segment_length_m(self) -> float:
+        """Chord of one segment: the rod is a regular polygon inscribed in the ring."""
+        return 2.0 * self.ring_radius_m * math.sin(self.segment_angle_rad / 2.0)
+
+    @property
+    def rod_bending_stiffness_n_m2(self) -> float:
+        """EI of a solid round rod."""
+        second_moment_m4 = math.pi * self.rod_diameter_m**4 / 64.0
+        return self.rod_youngs_modulus_pa * second_moment_m4
+
+    @property
+    def rod_joint_stiffness_n_m_rad(self) -> float:
+        """A joint between segments of length l bends like that length of rod: k = EI / l.
+
+        MuJoCo's ball joint stiffness is isotropic, so torsion gets the same stiffness; fibreglass's torsional
+        stiffness GJ is about EI / 1.3, close enough for a frame that mostly bends.
+        """
+        return self.rod_bending_stiffness_n_m2 / self.segment_length_m
+
+    @property
+    def motor_no_load_speed_rad_s(self) -> float:
+        return self.motor_no_load_speed_rpm * _RPM_TO_RAD_S
+
+    @property
+    def winch_max_force_n(self) -> float:
+        return self.motor_stall_torque_n_m / self.winch_spool_radius_m
+
+    @property
+    def winch_max_speed_m_s(self) -> float:
+        return self.motor_no_load_speed_rad_s * self.winch_spool_radius_m
+
+
+DEFAULT = GoatParams()

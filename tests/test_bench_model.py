@@ -1,0 +1,181 @@
+"""The MuJoCo model of the GOAT: it compiles, rests stably, morphs with its winches and drives on its wheels.
+
+Every simulation here is short and bounded; the shapes' tolerances are stated next to each assertion.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+import pytest
+
+from bench.model.build import load_model, make_data
+from bench.model.mjcf import NAMES
+from bench.model.params import DEFAULT
+
+Controller = Callable[[object, object], None]
+
+
+def _site_ids(model: object, names: tuple[str, ...]) -> list[int]:
+    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in names]
+
+
+def _positions(model: object, data: object, names: tuple[str, ...]) -> np.ndarray:
+    return np.array(data.site_xpos[_site_ids(model, names)])  # type: ignore[attr-defined]
+
+
+def _motor_width_m(model: object, data: object) -> float:
+    """The paper's W: the distance between the mean of the left motors and the mean of the right motors."""
+    fl, rl, rr, fr = _positions(model, data, NAMES.motor_sites)
+    return float(np.linalg.norm((fl + rl) / 2.0 - (fr + rr) / 2.0))
+
+
+def _ring_extents_m(model: object, data: object) -> tuple[float, float]:
+    """Front-to-back and left-to-right extent of the ring, from the rod markers on the x and y axes."""
+    front, back = _positions(model, data, ("marker_front", "marker_back"))
+    # Rod A's markers 1 and 4 sit at 90 and 270 degrees.
+    left, right = _positions(model, data, ("marker_rod_a_1", "marker_rod_a_4"))
+    return float(np.linalg.norm(front - back)), float(np.linalg.norm(left - right))
+
+
+def _heading_rad(model: object, data: object) -> float:
+    front, back = _positions(model, data, ("marker_front", "marker_back"))
+    dx, dy = (front - back)[:2]
+    return math.atan2(dy, dx)
+
+
+def _centre_xy(model: object, data: object) -> np.ndarray:
+    return _positions(model, data, NAMES.motor_sites)[:, :2].mean(axis=0)  # type: ignore[no-any-return]
+
+
+def _run(model: object, data: object, seconds: float, controller: Controller | None = None) -> None:
+    for _ in range(round(seconds / DEFAULT.timestep_s)):
+        if controller is not None:
+            controller(model, data)
+        mujoco.mj_step(model, data)
+
+
+def _reel_to(length_m: float) -> Controller:
+    """A winch position loop on the encoder (the actuator's activation), at the winches' full speed."""
+
+    def control(_model: object, data: object) -> None:
+        error = length_m - data.act  # type: ignore[attr-defined]
+        speed = DEFAULT.winch_max_speed_m_s
+        data.ctrl[4:6] = np.clip(5.0 * error, -speed, speed)  # type: ignore[attr-defined]
+
+    return control
+
+
+def _wheels(left_rad_s: float, right_rad_s: float) -> Controller:
+    def control(_model: object, data: object) -> None:
+        data.ctrl[0:4] = (left_rad_s, left_rad_s, right_rad_s, right_rad_s)  # type: ignore[attr-defined]
+
+    return control
+
+
+@pytest.fixture(scope="module")
+def model() -> object:
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def settled(model: object) -> object:
+    """Data after 10 s at rest, with the rest run's stability record checked on the way."""
+    data = make_data(model)
+    markers = _site_ids(model, NAMES.markers)
+    previous = np.array(data.site_xpos[markers])
+    max_speed_m_s = 0.0
+    late_max_speed_m_s = 0.0
+    start = time.perf_counter()
+    for step in range(round(10.0 / DEFAULT.timestep_s)):
+        mujoco.mj_step(model, data)
+        current = np.array(data.site_xpos[markers])
+        assert np.isfinite(current).all(), f"non-finite marker position at t={data.time:.3f} s"
+        speed = float(np.linalg.norm(current - previous, axis=1).max()) / DEFAULT.timestep_s
+        max_speed_m_s = max(max_speed_m_s, speed)
+        if step * DEFAULT.timestep_s > 2.0:
+            late_max_speed_m_s = max(late_max_speed_m_s, speed)
+        previous = current
+    wall_s = time.perf_counter() - start
+    print(f"\nreal-time factor at rest: {10.0 / wall_s:.1f} (10 simulated s in {wall_s:.2f} wall s)")
+    # The built pose is not quite the loaded equilibrium (the cords are pre-stretched for the payload), so the
+    # first moments ring; after 2 s the robot must be essentially still.
+    assert max_speed_m_s < 3.0, f"marker speed {max_speed_m_s:.2f} m/s during settling"
+    assert late_max_speed_m_s < 0.05, f"marker speed {late_max_speed_m_s:.3f} m/s after settling"
+    assert data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+    return data
+
+
+@pytest.mark.timeout(20)
+def test_model_compiles_with_the_named_interface(model: object) -> None:
+    assert model.nu == 6  # type: ignore[attr-defined]
+    for name in (*NAMES.markers, NAMES.imu_site, *NAMES.motor_sites):
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name) >= 0, name
+    assert len(NAMES.markers) == 16
+    for name in NAMES.wheel_actuators + NAMES.winch_actuators:
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name) >= 0, name
+    wheel = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "wheel_fl")
+    assert model.actuator_forcerange[wheel][1] == pytest.approx(4.1)  # type: ignore[attr-defined]
+    assert model.actuator_ctrlrange[wheel][1] == pytest.approx(46.0 * 2 * math.pi / 60)  # type: ignore[attr-defined]
+
+
+@pytest.mark.timeout(30)
+def test_ten_seconds_at_rest_stay_finite_and_still(settled: object) -> None:
+    assert np.isfinite(settled.qpos).all()  # type: ignore[attr-defined]
+
+
+@pytest.mark.timeout(30)
+def test_circle_is_about_one_metre_across(model: object, settled: object) -> None:
+    front_back_m, left_right_m = _ring_extents_m(model, settled)
+    # Tolerance ±5 cm: the payload's four cords pull the mounts in a little and the rods sag between wheels.
+    assert front_back_m == pytest.approx(1.0, abs=0.05)
+    assert left_right_m == pytest.approx(1.0, abs=0.05)
+    # The motors sit at ±45°, so the paper's W is R·√2 in the circle; ±3 cm.
+    assert _motor_width_m(model, settled) == pytest.approx(0.5 * math.sqrt(2.0), abs=0.03)
+
+
+@pytest.mark.timeout(40)
+def test_winches_morph_circle_to_rover_and_back(model: object) -> None:
+    data = make_data(model)
+    _run(model, data, 2.0)
+    circle_w_m = _motor_width_m(model, data)
+    _run(model, data, 9.0, _reel_to(DEFAULT.winch_rover_length_m))
+    rover_w_m = _motor_width_m(model, data)
+    front_back_m, _ = _ring_extents_m(model, data)
+    # Rover: about 0.5 m wide at the motors (±5 cm), and longer than the circle, as a ring of fixed length must be.
+    assert rover_w_m == pytest.approx(0.5, abs=0.05)
+    assert front_back_m > 1.1
+    _run(model, data, 9.0, _reel_to(float(model.actuator_actrange[4][1])))  # type: ignore[attr-defined]
+    # Back to the circle within 2 cm.
+    assert _motor_width_m(model, data) == pytest.approx(circle_w_m, abs=0.02)
+    assert np.isfinite(data.qpos).all()  # type: ignore[attr-defined]
+
+
+@pytest.mark.timeout(30)
+def test_equal_wheel_commands_drive_forward(model: object) -> None:
+    data = make_data(model)
+    _run(model, data, 1.0)
+    start_xy = _centre_xy(model, data)
+    heading = _heading_rad(model, data)
+    _run(model, data, 3.0, _wheels(3.0, 3.0))
+    travel = _centre_xy(model, data) - start_xy
+    forward_m = float(travel @ np.array([math.cos(heading), math.sin(heading)]))
+    # 3 rad/s on 0.12 m spokes is 0.36 m/s; after spin-up and some slip it must cover well over half of that.
+    assert forward_m > 0.5, f"drove {forward_m:.3f} m forward"
+    assert abs(_heading_rad(model, data) - heading) < 0.2
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+@pytest.mark.timeout(30)
+def test_opposite_wheel_commands_yaw_in_the_commanded_direction(model: object, direction: float) -> None:
+    data = make_data(model)
+    _run(model, data, 1.0)
+    heading = _heading_rad(model, data)
+    # Positive yaw (counter-clockwise seen from above) needs the right wheels forward and the left ones back.
+    _run(model, data, 3.0, _wheels(-2.0 * direction, 2.0 * direction))
+    turned_rad = math.remainder(_heading_rad(model, data) - heading, 2.0 * math.pi)
+    assert turned_rad * direction > 0.3, f"turned {turned_rad:.3f} rad"
