@@ -360,11 +360,11 @@ def test_late_reply_is_no_reply_then_recovers(fake: FakeXM430Bus) -> None:
     with DynamixelBus(settings_for(fake, latency_timer_s=0.003, reply_margin_s=0.004)) as bus:
         # Later than the whole read() with its retries and diagnosis (~80 ms here), so no stale byte lands in
         # it. The emulator holds the whole bus while a reply is late, so every motor looks silent meanwhile.
-        fake.faults.delay_replies(14, 0.3)
+        fake.faults.delay_replies(14, 0.6)
         start = time.monotonic()
         with pytest.raises(MotorNoReply) as info:
             bus.read()
-        assert time.monotonic() - start < 0.3
+        assert time.monotonic() - start < 0.6
         assert 14 in info.value.motor_ids
         fake.faults.clear()
         recover(bus)  # the late replies arrive meanwhile and are discarded

@@ -299,8 +299,10 @@ class StallingPlant(FirstOrderPlant):
 
 
 def test_a_stalled_emulator_answers_only_the_newest_request_and_trips_no_watchdog() -> None:
-    # The client keeps sending every 80 ms while the serving thread is held up 450 ms: a real motor would have
-    # answered each request in time and fed its 200 ms watchdog all along.
+    # The client sends a request every 50 ms while the serving thread is held up 600 ms: a real motor would have
+    # answered each in time and fed its 500 ms watchdog all along. (The client's last request comes ~250 ms in,
+    # so its own silence stays under the watchdog even if this machine stretches the sleeps; an emulator that
+    # measured silence from when it got round to a packet would see 600 ms and trip.)
     plant = StallingPlant()
     with FakeXM430Bus(IDS, plant=plant) as bus:
         port = PortHandler(bus.path)
@@ -308,14 +310,14 @@ def test_a_stalled_emulator_answers_only_the_newest_request_and_trips_no_watchdo
         try:
             sdk = Sdk(port, PacketHandler(2.0))
             torque_on_velocity_mode(sdk, 11)
-            assert sdk.ph.write1ByteTxRx(port, 11, addr("bus_watchdog"), 10) == (0, 0)
+            assert sdk.ph.write1ByteTxRx(port, 11, addr("bus_watchdog"), 25) == (0, 0)
             pings = [protocol.build_instruction(motor_id, 0x01) for motor_id in IDS]
-            plant.stall_s = 0.45
+            plant.stall_s = 0.6
             port.ser.write(pings[0])  # stalls the thread while it works out the answer
             for frame in pings[1:]:
-                time.sleep(0.08)
+                time.sleep(0.05)
                 port.ser.write(frame)
-            got = raw_exchange(port, b"", replies=2, within_s=1.0)
+            got = raw_exchange(port, b"", replies=2, within_s=2.0)
             time.sleep(0.05)  # a third reply, were one coming, would be here by now
             extra = port.ser.read(4096)
         finally:
@@ -325,7 +327,7 @@ def test_a_stalled_emulator_answers_only_the_newest_request_and_trips_no_watchdo
         assert [p.packet_id for p in got] == [IDS[0], IDS[-1]]
         assert extra == b""
         assert bus.counts.superseded == len(IDS) - 2
-        assert bus.register(11, "bus_watchdog") == 10
+        assert bus.register(11, "bus_watchdog") == 25
 
 
 def test_hardware_error_alert_bit_and_reboot(sdk: Sdk, bus: FakeXM430Bus) -> None:
