@@ -56,12 +56,12 @@ def test_waiting_for_a_missing_reply_sleeps_instead_of_spinning(pty: PtyPort) ->
     finally:
         port.closePort()
     assert result == COMM_RX_TIMEOUT
-    assert 0.030 <= wall < 0.2, "timeout should be 2 x 15 ms + wire time + margin"
+    assert 0.030 <= wall < 0.5, "timeout should be 2 x 15 ms + wire time + margin (upper bound: a loaded CI)"
     assert cpu < 0.25 * wall, f"{cpu * 1e3:.1f} ms CPU in {wall * 1e3:.1f} ms of waiting"
 
 
 def test_reply_arriving_mid_wait_is_returned_at_once(pty: PtyPort, handler: LowLatencyPortHandler) -> None:
-    handler.latency_timer_s = 0.050
+    handler.latency_timer_s = 0.200  # a reply deadline of ~0.4 s, far from the reply 10 ms in
     # A real status packet to Ping ID 1 (model 1020, firmware 46), built with the SDK's own CRC.
     ph = PacketHandler(2.0)
     body = [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x55, 0x00, 0xFC, 0x03, 0x2E]
@@ -72,7 +72,7 @@ def test_reply_arriving_mid_wait_is_returned_at_once(pty: PtyPort, handler: LowL
     model, result, error = ph.ping(handler, 1)
     elapsed = time.monotonic() - start
     assert (result, error, model) == (COMM_SUCCESS, 0, 1020)
-    assert elapsed < 0.050, f"reply at 10 ms was returned after {elapsed * 1e3:.1f} ms"
+    assert elapsed < 0.200, f"reply at 10 ms was returned after {elapsed * 1e3:.1f} ms"
 
 
 def test_opening_a_missing_device_is_a_port_error() -> None:

@@ -53,7 +53,9 @@ class ScriptedMotor:
 @pytest.fixture(scope="module")
 def rig() -> Iterator[tuple[ScriptedMotor, MotorLink]]:
     motor = ScriptedMotor()
-    link = MotorLink(motor.port.path, 1_000_000)
+    # The scripted motor shares this process and its GIL: generous reply timeouts keep a loaded machine's
+    # scheduling from passing for a silent motor (the hostile bytes, not the timing, are under test).
+    link = MotorLink(motor.port.path, 1_000_000, latency_timer_s=0.016, reply_margin_s=0.02)
     link.open()
     try:
         yield motor, link
