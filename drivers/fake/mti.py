@@ -24,10 +24,9 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
 
 from drivers.errors import FrameError, PortError
+from drivers.fake.device import EmulatedDevice
 from drivers.fake.pty import PtyPort
 from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2
@@ -79,7 +78,7 @@ def _default_output(rate_hz: float) -> OutputConfiguration:
     return mtdata2.standard_output_configuration(max(1, round(rate_hz)))
 
 
-class FakeMti:
+class FakeMti(EmulatedDevice):
     """An MTi behind :attr:`path`. Faults are one-shot: each affects the next frames, then streaming is clean."""
 
     def __init__(
@@ -151,15 +150,6 @@ class FakeMti:
         if self._thread is not None:
             self._thread.join(timeout=STOP_JOIN_S)
         self._close_port()
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.stop()
 
     # --- state, for tests and tools -------------------------------------------------------------------------
 

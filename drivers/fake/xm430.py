@@ -32,8 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Final, Self
+from typing import Final
 
 from drivers.dynamixel import protocol
 from drivers.dynamixel.control_table import (
@@ -47,6 +46,7 @@ from drivers.dynamixel.control_table import (
 )
 from drivers.dynamixel.protocol import FastReplyEntry, Packet, PacketParser
 from drivers.errors import FrameError, PortError
+from drivers.fake.device import EmulatedDevice
 from drivers.fake.faults import FaultInjector, InstructionCounter
 from drivers.fake.motor_plant import FirstOrderPlant, MotorPlant
 from drivers.fake.pty import PtyPort
@@ -83,7 +83,7 @@ class _Reply:
     frame: bytes
 
 
-class FakeXM430Bus:
+class FakeXM430Bus(EmulatedDevice):
     """A chain of XM430-W350 motors behind one pseudo-terminal, served on a daemon thread.
 
     Thread-safety: one lock guards the motors and the plant; the serving thread holds it while it works out a
@@ -154,15 +154,6 @@ class FakeXM430Bus:
             if thread.is_alive():
                 _log.warning("%s: serving thread did not stop within %.1f s", self.path, _JOIN_TIMEOUT_S)
         self._port.close()
-
-    def __enter__(self) -> Self:
-        self.start()
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.stop()
 
     # --- backdoor ------------------------------------------------------------------------------------------
 
