@@ -55,6 +55,9 @@ class Names:
     frame_markers: tuple[str, ...] = tuple(f"marker_rod_{rod}_{i}" for rod in ("a", "b") for i in range(6))
     key_markers: tuple[str, ...] = ("marker_front", "marker_back", "marker_left", "marker_right")
     imu_site: str = "imu"
+    imu_accelerometer: str = "imu_accelerometer"
+    imu_gyro: str = "imu_gyro"
+    imu_orientation: str = "imu_orientation"
     payload_body: str = "payload"
     circle_keyframe: str = "circle"
 
@@ -352,6 +355,12 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
             actrange=_fmt(p.winch_min_length_m, circle_length),
             forcerange=_fmt(-p.winch_max_force_n, 0.0),
         )
+
+    # --- Sensors: what an IMU on the payload measures, before its own noise and bias (added by the emulator) -----
+    sensor = _sub(root, "sensor")
+    _sub(sensor, "accelerometer", name=NAMES.imu_accelerometer, site=NAMES.imu_site)
+    _sub(sensor, "gyro", name=NAMES.imu_gyro, site=NAMES.imu_site)
+    _sub(sensor, "framequat", name=NAMES.imu_orientation, objtype="site", objname=NAMES.imu_site)
 
     keyframe = _sub(root, "keyframe")
     _sub(keyframe, "key", name=NAMES.circle_keyframe, act=_fmt(circle_length, circle_length))
