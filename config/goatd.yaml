@@ -15,14 +15,14 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
   wheels:                      # four wheel motors, velocity mode
-    radius_m: 0.10             # m; wheel radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
+    radius_m: 0.12             # m; spoke-tip radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
     velocity_limit_rad_s: 4.79 # rad/s; Velocity Limit written at bring-up (4.79 rad/s = 200 x 0.229 rpm)
     front_left:  {id: 11, sign: -1}   # Dynamixel ID; sign +1/-1 turns the motor's positive direction into forward
     rear_left:   {id: 12, sign: -1}   # left wheels turn the other way to drive forward
     rear_right:  {id: 13, sign: 1}    # Dynamixel ID and direction sign, as above
     front_right: {id: 14, sign: 1}    # the paper's "malfunctioning" wheel in the broken-wheel experiment
   winches:                     # two winch motors, extended-position mode; they morph the frame
-    spool_radius_m: 0.01       # m; radius of the spool the tendon winds on
+    spool_radius_m: 0.02       # m; radius of the spool the tendon winds on
     keep_torque_on_close: true # keep winch torque when goatd stops (false lets the frame spring back)
     left:                      # left winch
       id: 21                   # Dynamixel ID
@@ -41,3 +41,9 @@ imu:                           # the payload IMU: an Xsens MTi over Xbus (MTData
   rate_hz: 100                 # Hz; MTData2 output rate requested at start (1-400, and within the baud rate)
   configure: true              # send GoToConfig / SetOutputConfiguration / GoToMeasurement at start
   ack_timeout_s: 0.5           # s; wait for each configuration acknowledgement
+
+zenoh:                         # the Zenoh session: telemetry out, commands in
+  mode: peer                   # peer (direct to others), client (through a router) or router
+  connect: []                  # endpoints to connect to, e.g. [tcp/192.168.1.10:7447]
+  listen: []                   # endpoints to listen on, e.g. [tcp/0.0.0.0:7447]; empty: zenoh's default
+  multicast_scouting: true     # find peers on the LAN by UDP multicast (false for isolated networks)

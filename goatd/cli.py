@@ -23,6 +23,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("fake", "imu"), "fake_imu", "serve an emulated Xsens MTi on a pseudo-terminal"),
     (("probe", "motors"), "probe_motors", "scan a Dynamixel bus and list every motor"),
     (("probe", "imu"), "probe_imu", "measure an MTi's sample rate and show its latest sample"),
+    (("sim",), "sim", "the simulated robot in real time behind emulated motors and IMU on pseudo-terminals"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),
 )
 

@@ -24,6 +24,7 @@ from drivers.dynamixel.settings import MotorsSettings
 from drivers.xsens.settings import ImuSettings
 from goatd.errors import ConfigError
 from goatd.schema import setting
+from goatd.zenoh_session import ZenohSettings
 
 ROBOT_ID_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}"
 
@@ -43,6 +44,7 @@ class Config:
     robot: RobotSettings = setting(doc="identity of this robot")
     motors: MotorsSettings = setting(MotorsSettings, doc="the Dynamixel bus: wheels and winches")
     imu: ImuSettings = setting(ImuSettings, doc="the payload IMU")
+    zenoh: ZenohSettings = setting(ZenohSettings, doc="the Zenoh session: telemetry out, commands in")
 
 
 T = TypeVar("T")

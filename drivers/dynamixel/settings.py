@@ -38,7 +38,7 @@ class WinchMotorSettings:
 @dataclass(frozen=True, slots=True)
 class WheelsSettings:
     radius_m: float = setting(
-        0.10,
+        0.12,
         unit="m",
         doc="wheel radius; 0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm",
         gt=0.0,
@@ -59,7 +59,7 @@ class WheelsSettings:
 
 @dataclass(frozen=True, slots=True)
 class WinchesSettings:
-    spool_radius_m: float = setting(0.01, unit="m", doc="radius of the winch spool the tendon winds on", gt=0.0)
+    spool_radius_m: float = setting(0.02, unit="m", doc="radius of the winch spool the tendon winds on", gt=0.0)
     keep_torque_on_close: bool = setting(
         True, doc="keep winch torque when goatd stops (false lets the frame spring back to its rest shape)"
     )

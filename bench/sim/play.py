@@ -1,0 +1,128 @@
+"""Plays a scenario's timeline against a :class:`SimRobot`: faults on the plant, commands to whoever drives.
+
+Faults always act on the plant here. Drive and morph commands go to a :class:`Driver`: the dataset generator
+drives the robot itself (:class:`OpenLoopDriver`, the paper's wheel mixing with the true width), while the
+hardware-in-the-loop bridge forwards them to the daemon, which drives the robot through the real bytes.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from bench.model.mjcf import NAMES
+from bench.sim.robot import SimRobot
+from bench.sim.scenario import Drive, Event, Fault
+from bench.sim.sensors import NoiseBurst
+from bench.sim.shapes import tendon_lengths_m
+from drivers.interfaces import WHEELS, WINCHES
+
+LEFT_WHEELS = (0, 1)
+"""Model wheel indices on the left (front-left, rear-left); the others are on the right."""
+
+
+class Driver(ABC):
+    """Receives the scenario's commands."""
+
+    @abstractmethod
+    def drive(self, command: Drive) -> None: ...
+
+    @abstractmethod
+    def morph(self, tendon_m: tuple[float, float], shape: str | None) -> None: ...
+
+    def tick(self, run_time_s: float) -> None:  # noqa: B027 - an optional hook, not an abstract one
+        """Called at every step of the timeline, for drivers that repeat their commands."""
+
+
+class OpenLoopDriver(Driver):
+    """Turns commands into wheel and winch goals directly, the way the daemon's feed-forward path does.
+
+    Wheel mixing is the paper's eq. 4 (v_left = v − ωW/2, v_right = v + ωW/2) with W the model's true width
+    between the left and right motor pairs, re-measured at every update: the daemon does the same with its
+    estimate of W, so logs made this way look like the daemon's own.
+    """
+
+    def __init__(self, robot: SimRobot) -> None:
+        self.robot = robot
+        self.command = Drive()
+        self.wheel_command_m_s = (0.0, 0.0)
+        """Last (left, right) rim speeds commanded: the two wheel-command inputs of the estimator."""
+        self.tendon_command_m = tuple(robot.readings().winch_length_m)
+        m = robot.model
+        self._motor_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in NAMES.motor_sites]
+
+    def drive(self, command: Drive) -> None:
+        self.command = command
+
+    def morph(self, tendon_m: tuple[float, float], shape: str | None) -> None:
+        del shape
+        self.tendon_command_m = tendon_m
+        for k, length in enumerate(tendon_m):
+            self.robot.set_winch(k, length)
+
+    def width_m(self) -> float:
+        fl, rl, rr, fr = (self.robot.data.site_xpos[i] for i in self._motor_sites)
+        return float(np.linalg.norm((fl + rl) / 2.0 - (fr + rr) / 2.0))
+
+    def update(self) -> None:
+        """Recompute the wheel goals from the held command (call at the control rate)."""
+        half = self.command.yaw_rad_s * self.width_m() / 2.0
+        left, right = self.command.lin_m_s - half, self.command.lin_m_s + half
+        self.wheel_command_m_s = (left, right)
+        radius = self.robot.params.wheel_radius_m
+        for k in range(len(WHEELS)):
+            rim = left if k in LEFT_WHEELS else right
+            self.robot.set_wheel(k, rim / radius)
+
+
+class Player:
+    """Applies each event when its time comes; call :meth:`advance_to` as simulated time goes on."""
+
+    def __init__(self, robot: SimRobot, timeline: Sequence[Event], driver: Driver, burst: NoiseBurst) -> None:
+        self.robot = robot
+        self.driver = driver
+        self.burst = burst
+        self._events = list(timeline)
+        self._next = 0
+        self.applied: list[tuple[float, Event]] = []
+        """(simulated time, event) of every event applied so far."""
+
+    def advance_to(self, t_s: float) -> list[Event]:
+        """Apply every event due at or before ``t_s`` (run time); return them."""
+        due = []
+        while self._next < len(self._events) and self._events[self._next].at_s <= t_s:
+            event = self._events[self._next]
+            self._next += 1
+            self._apply(event)
+            self.applied.append((t_s, event))
+            due.append(event)
+        self.driver.tick(t_s)
+        return due
+
+    def _apply(self, event: Event) -> None:
+        if event.drive is not None:
+            self.driver.drive(event.drive)
+        elif event.morph is not None:
+            self.driver.morph(tendon_lengths_m(event.morph, self.robot.params), event.morph)
+        elif event.tendon_m:
+            self.driver.morph((event.tendon_m[0], event.tendon_m[1]), None)
+        elif event.fault is not None:
+            self.fault(event.fault)
+
+    def fault(self, fault: Fault) -> None:
+        """Apply one fault now (also for faults commanded from outside the timeline)."""
+        robot = self.robot
+        if fault.detach_tendon is not None:
+            robot.detach_tendon(WINCHES.index(fault.detach_tendon))
+        elif fault.reattach_tendon is not None:
+            robot.reattach_tendon(WINCHES.index(fault.reattach_tendon))
+        elif fault.wheel_scale is not None:
+            robot.scale_wheel(WHEELS.index(fault.wheel_scale.wheel), fault.wheel_scale.factor)
+        elif fault.knock is not None:
+            fx, fy, fz = fault.knock.force_n
+            robot.knock((fx, fy, fz), fault.knock.duration_s)
+        elif fault.noise_burst is not None:
+            self.burst.start(robot.t_s, fault.noise_burst.scale, fault.noise_burst.duration_s)

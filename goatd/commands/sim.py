@@ -1,0 +1,122 @@
+"""``goatd sim``: the simulated GOAT in real time behind the emulated motor bus and IMU, for the real daemon.
+
+The first two lines on stdout end with the pty path of the 6-motor XM430 bus and of the MTi, in that order::
+
+    motors: /dev/pts/5
+    imu: /dev/pts/6
+
+Point ``motors.port`` and ``imu.port`` there (or ``goatd probe``). While it runs it publishes the motion-capture
+ground truth on ``goat/<robot.id>/mocap`` (see bench/sim/mocap.py), forwards a scenario's drive and morph
+commands on ``goat/<robot.id>/cmd/vel`` and ``cmd/morph``, and takes faults as JSON on
+``goat/<robot.id>/sim/fault`` (the scenario ``fault:`` syntax, e.g. ``{"detach_tendon": "left"}``). SIGTERM or
+SIGINT ends it; ``--record-mocap`` then writes the take as a Motive CSV export, and the last stdout line is a
+JSON summary of how well real time was held.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config", help="config file: motor IDs, baud rates, robot id, zenoh (default: built-in, id 'sim')"
+    )
+    parser.add_argument("--scenario", help="scenario name (bench/scenarios/) or YAML path; default: hold the circle")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and random teleoperation")
+    parser.add_argument(
+        "--seconds", type=float, help="stop after this much simulated time (default: scenario or Ctrl-C)"
+    )
+    parser.add_argument("--no-zenoh", action="store_true", help="no Zenoh session: no mocap, commands or faults")
+    parser.add_argument(
+        "--mocap-rate", type=float, default=100.0, help="motion-capture frames per second (default 100)"
+    )
+    parser.add_argument("--record-mocap", metavar="CSV", help="write the motion capture as a Motive CSV export on exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bench.sim import scenario as scenarios
+    from bench.sim.bridge import Bridge
+    from bench.sim.forward import ZenohDriver
+    from bench.sim.mocap import Fanout, MocapPublisher, MocapRecorder
+    from goatd import config
+    from goatd.zenoh_session import open_session
+
+    cfg = config.load(args.config) if args.config else config.loads("robot: {id: sim}\n", source="<defaults>")
+    scenario = scenarios.load(args.scenario) if args.scenario else None
+    if not 1.0 <= args.mocap_rate <= 1000.0:
+        print("goatd sim: --mocap-rate must be within 1..1000 Hz", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    session = None if args.no_zenoh else open_session(cfg.zenoh)
+    publisher = driver = subscriber = None
+    recorder = MocapRecorder(args.mocap_rate) if args.record_mocap else None
+    try:
+        if session is not None:
+            publisher = MocapPublisher(session, cfg.robot.id, args.mocap_rate)
+            driver = ZenohDriver(session, cfg.robot.id) if scenario is not None else None
+        bridge = Bridge(
+            cfg,
+            scenario=scenario,
+            seed=args.seed,
+            mocap_rate_hz=args.mocap_rate,
+            mocap=Fanout([publisher, recorder]),
+            driver=driver,
+        )
+        if bridge.plant.radius_mismatch:
+            print(f"goatd sim: warning: {bridge.plant.radius_mismatch}", file=sys.stderr)
+        if session is not None:
+            subscriber = session.declare_subscriber(f"goat/{cfg.robot.id}/sim/fault", _fault_handler(bridge))
+        with bridge:
+            print(f"motors: {bridge.motor_port}", flush=True)
+            print(f"imu: {bridge.imu_port}", flush=True)
+            name = scenario.name if scenario is not None else "hold the circle"
+            print(f"goatd sim: {name}; robot {cfg.robot.id!r}; mocap on goat/{cfg.robot.id}/mocap", file=sys.stderr)
+            bridge.run(stop, args.seconds)
+        if recorder is not None and len(recorder):
+            recorder.save(args.record_mocap, take_name=scenario.name if scenario else "goatd_sim")
+        summary: dict[str, Any] = bridge.stats.summary(bridge.slice_s)
+        summary["mocap_frames"] = publisher.published if publisher is not None else len(recorder or ())
+        print(json.dumps({"stats": summary}), flush=True)
+    finally:
+        if subscriber is not None:
+            subscriber.undeclare()  # type: ignore[no-untyped-call]
+        for closable in (driver, publisher):
+            if closable is not None:
+                closable.close()
+        if session is not None:
+            session.close()  # type: ignore[no-untyped-call]
+    return 0
+
+
+def _fault_handler(bridge: Any) -> Any:
+    """A Zenoh callback: validate the fault and hand it to the physics thread; a bad one is reported, not fatal."""
+    from bench.sim.scenario import Fault
+    from goatd.config import section
+    from goatd.errors import ConfigError
+
+    def handle(sample: Any) -> None:
+        source = f"goat/.../sim/fault ({sample.key_expr})"
+        try:
+            fault = section(Fault, json.loads(sample.payload.to_string()), source=source)
+        except (ValueError, ConfigError) as exc:
+            print(f"goatd sim: rejected fault: {exc}", file=sys.stderr, flush=True)
+            return
+        bridge.inject(fault)
+        print(f"goatd sim: fault injected: {fault}", file=sys.stderr, flush=True)
+
+    return handle
