@@ -1,0 +1,688 @@
+"""The robot log: what ``goatd record`` and the simulator's dataset generator (``goatd data``) both write.
+
+Layout
+------
+JSON Lines, UTF-8, one JSON object per line, each line ended by ``\\n``; the file is gzip-compressed when its name
+ends in ``.gz`` (the reader recognises gzip by its magic bytes, whatever the name).
+
+Line 1, the header::
+
+    {"schema": "goatd.log/1", "robot_id": "goat1", "started_unix_s": 1718000000.25,
+     "source": "goatd record", "meta": {...}}
+
+``robot_id`` is the ``<robot_id>`` of the robot's key space ``goat/<robot_id>/...``; ``source`` names the
+writer (``"goatd record"``, ``"goatd data"``); ``meta`` is free-form (scenario, seed, config, ...).
+
+Every further line, one record::
+
+    {"topic": "sensors", "t": 1718000000.3, "data": {...}}
+
+``topic`` is the key suffix after ``goat/<robot_id>/`` (``"sensors"``, ``"state"``, ``"diag"``, ``"cmd/vel"``,
+``"cmd/morph"``, ...); topics beginning with ``_`` are reserved for the format. ``t`` is the sender's timestamp in
+Unix seconds.
+
+The last line, the footer::
+
+    {"topic": "_end", "t": 1718000100.0, "data": {"records": 12345, "dropped": {"sensors": 2}}}
+
+``records`` counts the record lines; ``dropped`` counts, per topic, records the writer was told it lost (a full
+queue, a late sample): nothing is lost silently. A file without a footer was cut short (power loss, a crash): the
+reader returns every complete line and says so (:attr:`RobotLog.truncated`); a torn last line is skipped and
+counted (:attr:`RobotLog.torn_lines`).
+
+Encoding
+--------
+Compact (no spaces), keys of ``data`` and ``meta`` sorted at every level, floats in Python's shortest round-trip
+form, non-ASCII text as UTF-8: the same data always gives the same bytes (gzip files carry no name and no mtime).
+
+**Non-finite numbers.** JSON has no NaN or infinity, and a faulty sensor can produce both. Inside ``data`` and
+``meta``, NaN, +inf and -inf are written as ``null`` ("no valid value"): a sensor going bad must not stop the
+recording. The reader returns them as ``None``; :func:`sensors_arrays` turns them back into NaN (the sign of an
+infinity is not kept). A record's ``t`` and the header's ``started_unix_s`` must be finite: the writer raises
+:class:`~goatd.formats.FormatError`, since a record that cannot be placed in time is useless.
+
+The "sensors" topic
+-------------------
+The raw inputs of the state estimator, SI units, schema ``goatd.sensors/1``::
+
+    {"schema": "goatd.sensors/1",
+     "seq": 42,                                  # int >= 0, one per sample, gaps mean lost samples
+     "t": 1718000000.3,                          # Unix s, when the sample was taken
+     "imu": {"quaternion_wxyz": [w, x, y, z],    # orientation, sensor frame to ENU
+             "acceleration_m_s2": [x, y, z],     # specific force incl. gravity, sensor frame (still: ~(0, 0, +9.81))
+             "free_acceleration_m_s2": [e, n, u],  # gravity removed, ENU
+             "rate_of_turn_rad_s": [x, y, z],    # sensor frame
+             "age_s": 0.004},                    # age of the IMU sample at "t"
+     "wheels": {"command_m_s": [left, right],    # commanded rim speed of each side
+                "velocity_m_s": [fl, rl, rr, fr],  # WHEELS order, rim ground speed, forward positive
+                "current_a": [fl, rl, rr, fr]},    # WHEELS order, forward-driving positive
+     "winches": {"tendon_length_m": [left, right],  # WINCHES order, growing as tendon is paid out
+                 "command_m": [left, right]},
+     "faults": ["imu.stale", ...]}               # names of active faults, empty when healthy
+
+Wheel 4-vectors follow :data:`drivers.interfaces.WHEELS` (front_left, rear_left, rear_right, front_right), winch
+2-vectors :data:`drivers.interfaces.WINCHES` (left, right). Any number may be ``null`` (a NaN, or an infinite
+``age_s`` before the first IMU sample), and so may a whole vector (no IMU sample yet); ``seq`` and ``t`` may not.
+Fields beyond these are allowed and ignored, so that the schema can grow without a new version. The writer
+checks "sensors" records before writing them and the reader checks them again, naming the line and the field.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gzip
+import json
+import math
+import os
+import time
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Final, Self
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.interfaces import WHEELS, WINCHES
+from goatd.formats import FormatError
+
+SCHEMA: Final = "goatd.log/1"
+SENSORS_SCHEMA: Final = "goatd.sensors/1"
+END_TOPIC: Final = "_end"
+SENSORS_TOPIC: Final = "sensors"
+
+SENSORS_VECTORS: Final[dict[str, int]] = {
+    "imu.quaternion_wxyz": 4,
+    "imu.acceleration_m_s2": 3,
+    "imu.free_acceleration_m_s2": 3,
+    "imu.rate_of_turn_rad_s": 3,
+    "wheels.command_m_s": 2,
+    "wheels.velocity_m_s": len(WHEELS),
+    "wheels.current_a": len(WHEELS),
+    "winches.tendon_length_m": len(WINCHES),
+    "winches.command_m": len(WINCHES),
+}
+"""Dotted path of each vector field of a "sensors" record, and its length."""
+
+SENSORS_SCALARS: Final[tuple[str, ...]] = ("imu.age_s",)
+"""Dotted paths of the nullable scalar fields of a "sensors" record."""
+
+_GZIP_MAGIC: Final = b"\x1f\x8b"
+_READ_CHUNK_BYTES: Final = 1 << 20
+
+PathArg = str | os.PathLike[str]
+
+
+# --- what the reader returns --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class LogHeader:
+    schema: str
+    robot_id: str
+    started_unix_s: float
+    source: str
+    meta: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class LogFooter:
+    t: float
+    records: int
+    dropped: dict[str, int]
+    """Records lost before they reached the file, per topic."""
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    topic: str
+    t: float
+    """Sender's timestamp, Unix seconds."""
+    data: dict[str, Any]
+    line: int = 0
+    """1-based line of the file it was read from; 0 when it was not read from a file."""
+
+
+@dataclass(frozen=True, slots=True)
+class RobotLog:
+    path: str
+    header: LogHeader
+    footer: LogFooter | None
+    """None when the file was cut short."""
+    torn_lines: int
+    """Unreadable last lines skipped (a write cut in the middle of a line)."""
+    _records: tuple[Record, ...]
+    _by_topic: dict[str, list[Record]] = field(repr=False)
+
+    @property
+    def truncated(self) -> bool:
+        """True when the footer is missing: the recording did not end cleanly and its tail may be lost."""
+        return self.footer is None
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Records the writer reported lost, per topic (empty when unknown, i.e. when truncated)."""
+        return {} if self.footer is None else dict(self.footer.dropped)
+
+    def topics(self) -> tuple[str, ...]:
+        """The topics present, in order of first appearance."""
+        return tuple(self._by_topic)
+
+    def records(self, topic: str | None = None) -> list[Record]:
+        """The records of one topic in file order, or all records in file order when ``topic`` is None."""
+        if topic is None:
+            return list(self._records)
+        return list(self._by_topic.get(topic, ()))
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+
+# --- encoding -----------------------------------------------------------------------------------------------
+
+
+class _Unserialisable(Exception):
+    """Raised inside the encoder walk; carries the path to the bad value outwards."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.parts: list[str] = []
+
+
+def _jsonable(value: Any) -> Any:
+    # A walk rather than json's default= hook: it is the only way to map NaN to null, to refuse non-str keys
+    # (json would silently turn int keys into strings) and to accept numpy values, all in one place.
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    if isinstance(value, Mapping):
+        out: dict[str, Any] = {}
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise _Unserialisable(f"key {key!r} is not a string")
+            try:
+                out[key] = _jsonable(item)
+            except _Unserialisable as exc:
+                exc.parts.append(f".{key}")
+                raise
+        return out
+    if isinstance(value, list | tuple):
+        items: list[Any] = []
+        for i, item in enumerate(value):
+            try:
+                items.append(_jsonable(item))
+            except _Unserialisable as exc:
+                exc.parts.append(f"[{i}]")
+                raise
+        return items
+    raise _Unserialisable(f"{type(value).__name__} is not JSON-serialisable")
+
+
+def _dumps(value: Any) -> str:
+    return json.dumps(value, ensure_ascii=False, separators=(",", ":"), sort_keys=True, allow_nan=False)
+
+
+def _encode(path: PathArg, what: str, value: Any) -> Any:
+    try:
+        return _jsonable(value)
+    except _Unserialisable as exc:
+        where = what + "".join(reversed(exc.parts))
+        raise FormatError(path, None, f"{where}: {exc.reason}") from None
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _finite(value: Any) -> bool:
+    return _is_number(value) and math.isfinite(value)
+
+
+# --- the "sensors" schema -----------------------------------------------------------------------------------
+
+
+def _lookup(data: Mapping[str, Any], dotted: str) -> tuple[bool, Any]:
+    node: Any = data
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return False, None
+        node = node[part]
+    return True, node
+
+
+def sensors_problem(data: Any) -> str | None:
+    """What is wrong with the data of a "sensors" record (schema ``goatd.sensors/1``), or None when it is valid."""
+    if not isinstance(data, Mapping):
+        return f"sensors data must be an object, got {type(data).__name__}"
+    if data.get("schema") != SENSORS_SCHEMA:
+        return f"sensors field 'schema' must be {SENSORS_SCHEMA!r}, got {data.get('schema')!r}"
+    seq = data.get("seq")
+    if not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
+        return f"sensors field 'seq' must be an integer >= 0, got {seq!r}"
+    if not _finite(data.get("t")):
+        return f"sensors field 't' must be a finite number, got {data.get('t')!r}"
+    for group in ("imu", "wheels", "winches"):
+        if not isinstance(data.get(group), Mapping):
+            return f"sensors field {group!r} must be an object, got {data.get(group)!r}"
+    for dotted, length in SENSORS_VECTORS.items():
+        present, value = _lookup(data, dotted)
+        if not present:
+            return f"sensors field {dotted!r} is missing"
+        if value is None:
+            continue
+        if not isinstance(value, list | tuple) or len(value) != length:
+            return f"sensors field {dotted!r} must be a list of {length} numbers, got {value!r}"
+        if not all(item is None or _is_number(item) for item in value):
+            return f"sensors field {dotted!r} must hold numbers or nulls, got {value!r}"
+    for dotted in SENSORS_SCALARS:
+        present, value = _lookup(data, dotted)
+        if not present:
+            return f"sensors field {dotted!r} is missing"
+        if value is not None and not _is_number(value):
+            return f"sensors field {dotted!r} must be a number or null, got {value!r}"
+    faults = data.get("faults")
+    if not isinstance(faults, list | tuple) or not all(isinstance(f, str) for f in faults):
+        return f"sensors field 'faults' must be a list of strings, got {faults!r}"
+    return None
+
+
+def sensors_arrays(records: Sequence[Record]) -> dict[str, npt.NDArray[Any]]:
+    """Stack "sensors" records into arrays, one row per record, in the given order.
+
+    Keys: ``"t"`` (N,) and ``"seq"`` (N,) int64 from the data; every :data:`SENSORS_VECTORS` path, e.g.
+    ``"wheels.velocity_m_s"`` (N, 4); ``"imu.age_s"`` (N,); ``"faulted"`` (N,) bool, true where ``faults`` is
+    not empty. Nulls become NaN. Raises :class:`FormatError` for a record of another topic or an invalid one.
+    """
+    n = len(records)
+    out: dict[str, npt.NDArray[Any]] = {
+        "t": np.empty(n, dtype=np.float64),
+        "seq": np.empty(n, dtype=np.int64),
+        "faulted": np.zeros(n, dtype=np.bool_),
+    }
+    for dotted, length in SENSORS_VECTORS.items():
+        out[dotted] = np.full((n, length), np.nan, dtype=np.float64)
+    for dotted in SENSORS_SCALARS:
+        out[dotted] = np.full(n, np.nan, dtype=np.float64)
+    for i, record in enumerate(records):
+        line = record.line or None
+        if record.topic != SENSORS_TOPIC:
+            raise FormatError(None, None, f"record {i} (line {line}) is on topic {record.topic!r}, not 'sensors'")
+        problem = sensors_problem(record.data)
+        if problem is not None:
+            raise FormatError(None, None, f"record {i} (line {line}): {problem}")
+        data = record.data
+        out["t"][i] = data["t"]
+        out["seq"][i] = data["seq"]
+        out["faulted"][i] = bool(data["faults"])
+        for dotted in SENSORS_VECTORS:
+            value = _lookup(data, dotted)[1]
+            if value is not None:
+                out[dotted][i] = [math.nan if item is None else item for item in value]
+        for dotted in SENSORS_SCALARS:
+            value = _lookup(data, dotted)[1]
+            if value is not None:
+                out[dotted][i] = value
+    return out
+
+
+# --- writing ------------------------------------------------------------------------------------------------
+
+
+def _check_topic(path: PathArg, topic: Any) -> str:
+    if not isinstance(topic, str) or not topic or topic.startswith(("_", "/")) or topic.endswith("/"):
+        raise FormatError(
+            path, None, f"topic must be a non-empty key suffix not starting with '_' or '/', got {topic!r}"
+        )
+    return topic
+
+
+class RobotLogWriter:
+    """Writes one robot log; use it as a context manager, or call :meth:`close` to write the footer.
+
+    The header is on disk as soon as the writer exists. Records are flushed to the operating system every
+    ``flush_every_records`` records or, on the next write, once ``flush_interval_s`` has passed, and then
+    ``os.fsync``-ed when ``fsync`` is true, so that a power loss costs at most about that much; :meth:`flush` does
+    it on demand (a daemon with quiet topics may call it from a timer). An existing file is refused
+    (:class:`FileExistsError`) unless ``overwrite``. Not thread-safe: one writer, one thread.
+    """
+
+    def __init__(
+        self,
+        path: PathArg,
+        *,
+        robot_id: str,
+        source: str,
+        meta: Mapping[str, Any],
+        started_unix_s: float | None = None,
+        flush_every_records: int = 100,
+        flush_interval_s: float = 1.0,
+        fsync: bool = True,
+        overwrite: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        if not isinstance(robot_id, str) or not robot_id or "/" in robot_id:
+            raise FormatError(path, None, f"robot_id must be a non-empty string without '/', got {robot_id!r}")
+        if not isinstance(source, str):
+            raise FormatError(path, None, f"source must be a string, got {source!r}")
+        if not isinstance(meta, Mapping):
+            raise FormatError(path, None, f"meta must be a mapping, got {type(meta).__name__}")
+        started = time.time() if started_unix_s is None else started_unix_s
+        if not _finite(started):
+            raise FormatError(path, None, f"started_unix_s must be a finite number, got {started!r}")
+        if flush_every_records < 1 or not flush_interval_s > 0.0:
+            raise FormatError(path, None, "flush_every_records must be >= 1 and flush_interval_s > 0")
+        header_line = (
+            f'{{"schema":{_dumps(SCHEMA)},"robot_id":{_dumps(robot_id)},"started_unix_s":{_dumps(float(started))},'
+            f'"source":{_dumps(source)},"meta":{_dumps(_encode(path, "meta", meta))}}}\n'
+        )
+        self._flush_every_records = flush_every_records
+        self._flush_interval_s = flush_interval_s
+        self._fsync = fsync
+        self._records = 0
+        self._dropped: dict[str, int] = {}
+        self._since_flush = 0
+        self._last_flush_s = time.monotonic()
+        self._closed = False
+        self._raw: IO[bytes] = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
+        try:
+            self._out: IO[bytes] | gzip.GzipFile = self._raw
+            if self.path.name.endswith(".gz"):
+                # No file name and mtime 0 in the gzip header, so equal content gives equal bytes.
+                self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._raw, compresslevel=6, mtime=0)
+            self._out.write(header_line.encode("utf-8"))
+            self.flush()
+        except BaseException:
+            self._raw.close()
+            raise
+
+    @property
+    def records_written(self) -> int:
+        return self._records
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def write(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
+        """Append one record. ``data`` may hold numpy values and non-finite floats (written as null)."""
+        if self._closed:
+            raise FormatError(self.path, None, "write() after close()")
+        _check_topic(self.path, topic)
+        if not _finite(t):
+            raise FormatError(self.path, None, f"record on {topic!r}: t must be a finite number, got {t!r}")
+        if not isinstance(data, Mapping):
+            raise FormatError(self.path, None, f"record on {topic!r}: data must be a mapping")
+        encoded = _encode(self.path, f"{topic} data", data)
+        if topic == SENSORS_TOPIC:
+            problem = sensors_problem(encoded)
+            if problem is not None:
+                raise FormatError(self.path, None, problem)
+        line = f'{{"topic":{_dumps(topic)},"t":{_dumps(float(t))},"data":{_dumps(encoded)}}}\n'
+        self._out.write(line.encode("utf-8"))
+        self._records += 1
+        self._since_flush += 1
+        if self._since_flush >= self._flush_every_records or (
+            time.monotonic() - self._last_flush_s >= self._flush_interval_s
+        ):
+            self.flush()
+
+    def count_drop(self, topic: str, n: int = 1) -> None:
+        """Count ``n`` records of ``topic`` lost before they could be written; the footer reports them."""
+        if self._closed:
+            raise FormatError(self.path, None, "count_drop() after close()")
+        _check_topic(self.path, topic)
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise FormatError(self.path, None, f"count_drop: n must be an integer >= 1, got {n!r}")
+        self._dropped[topic] = self._dropped.get(topic, 0) + n
+
+    def flush(self) -> None:
+        """Push everything written so far to the operating system (and to the disk when ``fsync``)."""
+        self._out.flush()  # a GzipFile's flush ends the deflate block, so the bytes so far can be decoded
+        if self._out is not self._raw:
+            self._raw.flush()
+        if self._fsync:
+            os.fsync(self._raw.fileno())
+        self._since_flush = 0
+        self._last_flush_s = time.monotonic()
+
+    def close(self, t: float | None = None) -> None:
+        """Write the footer (at ``t``, Unix s; now when None) and close the file. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            end_t = time.time() if t is None else t
+            if not _finite(end_t):
+                raise FormatError(self.path, None, f"footer t must be a finite number, got {end_t!r}")
+            footer = {"records": self._records, "dropped": dict(sorted(self._dropped.items()))}
+            line = f'{{"topic":{_dumps(END_TOPIC)},"t":{_dumps(float(end_t))},"data":{_dumps(footer)}}}\n'
+            self._out.write(line.encode("utf-8"))
+            if self._out is not self._raw:
+                self._out.close()  # writes the gzip trailer; leaves the raw file open
+            self._raw.flush()
+            if self._fsync:
+                os.fsync(self._raw.fileno())
+        finally:
+            self._raw.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        # The footer is written even when the recording stopped on an exception: what is in the file is complete
+        # and its counts are right, which is all the footer claims.
+        self.close()
+
+
+# --- reading ------------------------------------------------------------------------------------------------
+
+
+def _iter_bytes(path: PathArg) -> Iterator[bytes]:
+    """The file's decoded bytes in chunks; a gzip stream cut short or corrupt at its end yields what it can."""
+    with open(path, "rb") as f:
+        first = f.read(_READ_CHUNK_BYTES)
+        if not first.startswith(_GZIP_MAGIC):
+            chunk = first
+            while chunk:
+                yield chunk
+                chunk = f.read(_READ_CHUNK_BYTES)
+            return
+        decoder = zlib.decompressobj(wbits=31)
+        chunk = first
+        while chunk:
+            pending = chunk
+            while pending:
+                out, valid = _decompress_salvaging(decoder, pending)
+                yield out
+                if not valid:
+                    # Garbage where the stream should go on: what a power loss can leave at a file's end.
+                    return
+                if not decoder.eof:
+                    break
+                # Concatenated gzip members are one stream (gzip(1) semantics).
+                pending = decoder.unused_data
+                decoder = zlib.decompressobj(wbits=31)
+            chunk = f.read(_READ_CHUNK_BYTES)
+        try:
+            yield decoder.flush()
+        except zlib.error:
+            return
+
+
+def _decompress_salvaging(decoder: Any, data: bytes) -> tuple[bytes, bool]:
+    """Decompress ``data``; at invalid input, everything that decodes before it, and False."""
+    backup = decoder.copy()
+    try:
+        return decoder.decompress(data), True
+    except zlib.error:
+        pass
+    # The error path only: narrow down to the first bad byte, so that the good data sharing its chunk is kept.
+    out: list[bytes] = []
+    step = 4096
+    start = 0
+    while start < len(data):
+        piece = data[start : start + step]
+        trial = backup.copy()
+        try:
+            out.append(trial.decompress(piece))
+        except zlib.error:
+            if step == 1:
+                break
+            step = 1
+            continue
+        backup = trial
+        start += len(piece)
+    with contextlib.suppress(zlib.error):
+        out.append(backup.flush())
+    return b"".join(out), False
+
+
+def _iter_lines(path: PathArg) -> Iterator[tuple[int, bytes, bool]]:
+    """(1-based line number, line without its newline, whether a newline ended it)."""
+    buffer = b""
+    number = 0
+    for chunk in _iter_bytes(path):
+        buffer += chunk
+        *lines, buffer = buffer.split(b"\n")
+        for line in lines:
+            number += 1
+            yield number, line, True
+    if buffer:
+        yield number + 1, buffer, False
+
+
+def _parse_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def _loads(raw: bytes) -> Any:
+    """Parse one line; ValueError (UnicodeDecodeError and JSONDecodeError included) when it is not JSON."""
+    return json.loads(raw.decode("utf-8"), parse_constant=_parse_constant)
+
+
+def _header(path: PathArg, raw: bytes, terminated: bool) -> LogHeader:
+    try:
+        obj = _loads(raw)
+    except ValueError:
+        why = "is cut short" if not terminated else "is not JSON"
+        raise FormatError(path, 1, f"not a goatd log: the header line {why}") from None
+    if not isinstance(obj, dict):
+        raise FormatError(path, 1, "not a goatd log: the header line is not a JSON object")
+    schema = obj.get("schema")
+    if not isinstance(schema, str) or not schema.startswith("goatd.log/"):
+        raise FormatError(path, 1, f"not a goatd log: header field 'schema' is {schema!r}, expected {SCHEMA!r}")
+    if schema != SCHEMA:
+        raise FormatError(path, 1, f"unsupported goatd log version {schema!r}; this reader knows {SCHEMA!r}")
+    robot_id = obj.get("robot_id")
+    if not isinstance(robot_id, str) or not robot_id:
+        raise FormatError(path, 1, f"header field 'robot_id' must be a non-empty string, got {robot_id!r}")
+    started = obj.get("started_unix_s")
+    if not _finite(started):
+        raise FormatError(path, 1, f"header field 'started_unix_s' must be a finite number, got {started!r}")
+    source = obj.get("source")
+    if not isinstance(source, str):
+        raise FormatError(path, 1, f"header field 'source' must be a string, got {source!r}")
+    meta = obj.get("meta")
+    if not isinstance(meta, dict):
+        raise FormatError(path, 1, f"header field 'meta' must be an object, got {meta!r}")
+    return LogHeader(
+        schema=schema, robot_id=robot_id, started_unix_s=float(obj["started_unix_s"]), source=source, meta=meta
+    )
+
+
+def _record(path: PathArg, number: int, obj: Any) -> Record:
+    if not isinstance(obj, dict):
+        raise FormatError(path, number, "a record must be a JSON object")
+    topic = obj.get("topic")
+    if not isinstance(topic, str) or not topic:
+        raise FormatError(path, number, f"record field 'topic' must be a non-empty string, got {topic!r}")
+    t = obj.get("t")
+    if not _finite(t):
+        raise FormatError(path, number, f"record field 't' must be a finite number, got {t!r}")
+    data = obj.get("data")
+    if not isinstance(data, dict):
+        raise FormatError(path, number, f"record field 'data' must be an object, got {data!r}")
+    return Record(topic=topic, t=float(obj["t"]), data=data, line=number)
+
+
+def _footer(path: PathArg, record: Record) -> LogFooter:
+    count = record.data.get("records")
+    if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+        raise FormatError(path, record.line, f"footer field 'records' must be an integer >= 0, got {count!r}")
+    dropped = record.data.get("dropped")
+    if not isinstance(dropped, dict) or not all(
+        isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in dropped.values()
+    ):
+        raise FormatError(path, record.line, f"footer field 'dropped' must map topics to counts, got {dropped!r}")
+    return LogFooter(t=record.t, records=count, dropped=dict(dropped))
+
+
+def read_robot_log(path: PathArg) -> RobotLog:
+    """Read a whole robot log (plain or gzip).
+
+    A missing footer is not an error: the result says ``truncated``. An unreadable *last* line (cut in the
+    middle) is skipped and counted in ``torn_lines``. Anything else wrong raises :class:`FormatError` naming the
+    path and the line: a first line that is not a goatd log header, an unreadable line before the last, a record
+    missing a field, an invalid "sensors" record, a reserved topic, lines after the footer, or a footer whose
+    record count disagrees with the file.
+    """
+    lines = _iter_lines(path)
+    first = next(lines, None)
+    if first is None:
+        raise FormatError(path, 1, "not a goatd log: the file is empty")
+    header = _header(path, first[1], first[2])
+    records: list[Record] = []
+    by_topic: dict[str, list[Record]] = {}
+    footer: LogFooter | None = None
+    torn = 0
+    # One line of lookahead: only the last line may be torn, any other unreadable line is corruption.
+    current = next(lines, None)
+    while current is not None:
+        number, raw, _ = current
+        following = next(lines, None)
+        if footer is not None:
+            raise FormatError(path, number, "data after the footer")
+        try:
+            obj = _loads(raw)
+        except ValueError:
+            if following is None:
+                torn += 1
+                break
+            raise FormatError(path, number, "line is not JSON") from None
+        record = _record(path, number, obj)
+        if record.topic == END_TOPIC:
+            footer = _footer(path, record)
+            if footer.records != len(records):
+                raise FormatError(
+                    path, number, f"the footer counts {footer.records} records, the file holds {len(records)}"
+                )
+        elif record.topic.startswith("_"):
+            raise FormatError(path, number, f"topic {record.topic!r} is reserved")
+        else:
+            if record.topic == SENSORS_TOPIC:
+                problem = sensors_problem(record.data)
+                if problem is not None:
+                    raise FormatError(path, number, problem)
+            records.append(record)
+            by_topic.setdefault(record.topic, []).append(record)
+        current = following
+    return RobotLog(
+        path=str(path),
+        header=header,
+        footer=footer,
+        torn_lines=torn,
+        _records=tuple(records),
+        _by_topic=by_topic,
+    )
