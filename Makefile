@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench venv clean install-udev
+.PHONY: run test lint typecheck bench data sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,14 @@ test: lint typecheck
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
+
+# Simulated training and held-out data (bench/mixes/default.yaml) into data/sim/; a few minutes on 2 cores.
+data: $(STAMP)
+	$(BIN)/goatd data --mix default --out data/sim
+
+# The simulated robot alone, in real time on two pseudo-terminals, for a daemon or goatd probe to open.
+sim: $(STAMP)
+	$(BIN)/goatd sim
 
 # On the robot (root): stable /dev/dynamixel and /dev/imu names, and the FTDI latency timer at 1 ms.
 install-udev:

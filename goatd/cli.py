@@ -24,6 +24,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("probe", "motors"), "probe_motors", "scan a Dynamixel bus and list every motor"),
     (("probe", "imu"), "probe_imu", "measure an MTi's sample rate and show its latest sample"),
     (("sim",), "sim", "the simulated robot in real time behind emulated motors and IMU on pseudo-terminals"),
+    (("data",), "data", "generate simulated robot logs and motion-capture files for training and testing"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),
 )
 

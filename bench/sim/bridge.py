@@ -114,8 +114,7 @@ class Bridge:
         self.slice_s = slice_s
         self.robot = SimRobot(params)
         start = _start_lengths(scenario, params)
-        if start != tuple(self.robot.readings().winch_length_m):
-            self.robot.settle_winches(start)
+        self.robot.settle_winches(start)
         self.t0_sim_s = self.robot.t_s
         self.plant = SimMotorPlant(self.robot, config.motors)
         rng = np.random.default_rng(seed)

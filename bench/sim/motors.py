@@ -102,7 +102,7 @@ class SimMotorPlant(MotorPlant):
         self.ids = tuple(w.motor_id for w in self.wheels) + tuple(w.motor_id for w in self.winches)
         self._lock = threading.Lock()
         self._commands: dict[int, MotorCommand] = {}
-        self._present = self._present_from(robot.readings())
+        self._present = self.present(robot.readings())
 
     # --- emulator side (MotorPlant) ------------------------------------------------------------------------
     def step(self, t_s: float, commands: Mapping[int, MotorCommand]) -> Mapping[int, MotorPresent]:
@@ -116,7 +116,7 @@ class SimMotorPlant(MotorPlant):
     # --- physics side --------------------------------------------------------------------------------------
     def publish(self, readings: PlantReadings) -> None:
         """Make ``readings`` what the emulated motors report from now on."""
-        present = self._present_from(readings)
+        present = self.present(readings)
         with self._lock:
             self._present = present
 
@@ -149,7 +149,7 @@ class SimMotorPlant(MotorPlant):
             else:
                 robot.set_winch(winch.model_index, robot.winch_goal_m(winch.model_index), torque_on=False)
 
-    def _present_from(self, r: PlantReadings) -> dict[int, MotorPresent]:
+    def present(self, r: PlantReadings) -> dict[int, MotorPresent]:
         present: dict[int, MotorPresent] = {}
         for wheel in self.wheels:
             k = wheel.model_index

@@ -153,8 +153,12 @@ class SimRobot:
     def settle_winches(self, lengths_m: tuple[float, float], seconds: float = 8.0) -> None:
         """Reel both winches to ``lengths_m`` at full speed and let the frame settle, wheels still: a start pose.
 
-        The actuator's length range is honoured, so an out-of-range request ends at the range's edge.
+        The actuator's length range is honoured, so an out-of-range request ends at the range's edge. Already
+        there (the circle keyframe), nothing is simulated.
         """
+        now = self.readings().winch_length_m
+        if all(abs(a - b) < 1e-6 for a, b in zip(now, lengths_m, strict=True)):
+            return
         for k, length in enumerate(lengths_m):
             self.set_winch(k, length)
         for k in range(len(WHEELS)):

@@ -1,0 +1,159 @@
+"""A dataset as data: which scenarios, with which seeds, in the training and the held-out test split.
+
+A mix is a YAML file in ``bench/mixes/``::
+
+    name: default
+    train:
+      - {scenario: a_static_circle, seeds: [1, 2, 3]}
+    test:
+      - {scenario: a_static_circle, seeds: [101], duration_s: 30}   # duration_s: optional override
+
+The held-out split must not reuse a (scenario, seed) pair of the training split. :func:`generate` plays every
+run in parallel processes (MuJoCo releases nothing to share: one core per run) and writes ``manifest.json``
+beside the runs: every run with its files, scenario, kind and real-time factor, the dataset's SHA-256 and the
+git revision of the generator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bench.sim import scenario as scenarios
+from bench.sim.dataset import RunResult, RunSpec, dataset_digest, generate_run
+from drivers.dynamixel.settings import MotorsSettings
+from goatd.config import section
+from goatd.errors import ConfigError
+from goatd.schema import setting
+
+MIX_DIR = Path(__file__).resolve().parent.parent / "mixes"
+MANIFEST_SCHEMA = "goatd.dataset/1"
+
+
+@dataclass(frozen=True, slots=True)
+class MixEntry:
+    scenario: str = setting(doc="scenario name (bench/scenarios/) or path")
+    seeds: tuple[int, ...] = setting(doc="one run per seed")
+    duration_s: float | None = setting(None, unit="s", doc="override of the scenario's duration", gt=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Mix:
+    name: str = setting(doc="name of the dataset", pattern=scenarios.NAME_PATTERN)
+    train: tuple[MixEntry, ...] = setting(doc="runs of the training split")
+    test: tuple[MixEntry, ...] = setting((), doc="runs of the held-out split")
+
+    def problems(self) -> list[tuple[str, str]]:
+        train = {(e.scenario, s) for e in self.train for s in e.seeds}
+        reused = sorted(
+            f"{name} seed {seed}" for e in self.test for seed in e.seeds if (name := e.scenario, seed) in train
+        )
+        return [("test", f"expected held-out runs unseen in training, found {', '.join(reused)}")] if reused else []
+
+
+def load_mix(name_or_path: str | Path) -> Mix:
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = MIX_DIR / f"{name_or_path}.yaml"
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(str(path), [f"{path}: cannot read mix: {exc.strerror or exc}"]) from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), [f"{path}: not valid YAML: {exc}"]) from exc
+    return section(Mix, data, source=str(path))
+
+
+def run_specs(mix: Mix) -> list[RunSpec]:
+    """Every run of the mix, scenario files loaded and checked before anything is simulated."""
+    specs = []
+    problems = []
+    for split, entries in (("train", mix.train), ("test", mix.test)):
+        for entry in entries:
+            try:
+                loaded = scenarios.load(entry.scenario)
+            except ConfigError as exc:
+                problems += exc.problems
+                continue
+            if entry.duration_s is not None:
+                loaded = dataclasses.replace(loaded, duration_s=entry.duration_s)
+            specs += [RunSpec(loaded, seed, split) for seed in entry.seeds]
+    if problems:
+        raise ConfigError(mix.name, problems)
+    return specs
+
+
+def generate(
+    mix: Mix,
+    out_dir: Path,
+    *,
+    motors: MotorsSettings,
+    jobs: int | None = None,
+    progress: Callable[[RunResult, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Play every run of ``mix`` into ``out_dir`` and write its manifest; returns the manifest."""
+    specs = run_specs(mix)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(specs)))
+    results: list[RunResult] = []
+    # spawn, not fork: a forked MuJoCo or zenoh process inherits threads it cannot use.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(generate_run, spec, out_dir, motors=motors, run_index=i) for i, spec in enumerate(specs)]
+        for future in as_completed(futures):
+            result = future.result()
+            results.append(result)
+            if progress is not None:
+                progress(result, len(results), len(specs))
+    results.sort(key=lambda r: (r.split, r.name))
+    simulated = sum(r.simulated_s for r in results)
+    busy = sum(r.wall_s for r in results)
+    manifest = {
+        "schema": MANIFEST_SCHEMA,
+        "mix": mix.name,
+        "git_revision": _git_revision(),
+        "sha256": dataset_digest(out_dir, results),
+        "generated_unix_s": time.time(),
+        "wall_s": time.perf_counter() - started,
+        "jobs": workers,
+        "simulated_s": simulated,
+        "real_time_factor_per_core": simulated / busy if busy else 0.0,
+        "robot_log_s": {split: sum(r.robot_log_s for r in results if r.split == split) for split in ("train", "test")},
+        "runs": [dataclasses.asdict(r) | {"real_time_factor": r.real_time_factor} for r in results],
+    }
+    (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    return manifest
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"],
+        capture_output=True,
+        text=True,
+        timeout=5,
+        check=False,
+        cwd=Path(__file__).resolve().parent,
+    ).stdout.strip()
+    return out.stdout.strip() + ("-dirty" if dirty else "")
