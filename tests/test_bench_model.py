@@ -13,9 +13,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from bench.model import measure
 from bench.model.build import load_model, make_data
 from bench.model.mjcf import NAMES
 from bench.model.params import DEFAULT
+from bench.model.shapes import SHAPES
 
 Controller = Callable[[object, object], None]
 
@@ -29,17 +31,11 @@ def _positions(model: object, data: object, names: tuple[str, ...]) -> np.ndarra
 
 
 def _motor_width_m(model: object, data: object) -> float:
-    """The paper's W: the distance between the mean of the left motors and the mean of the right motors."""
-    fl, rl, rr, fr = _positions(model, data, NAMES.motor_sites)
-    return float(np.linalg.norm((fl + rl) / 2.0 - (fr + rr) / 2.0))
+    return measure.motor_width_m(model, data)  # type: ignore[arg-type]
 
 
 def _ring_extents_m(model: object, data: object) -> tuple[float, float]:
-    """Front-to-back and left-to-right extent of the ring, from the rod markers on the x and y axes."""
-    front, back = _positions(model, data, ("marker_front", "marker_back"))
-    # Rod A's markers 1 and 4 sit at 90 and 270 degrees.
-    left, right = _positions(model, data, ("marker_rod_a_1", "marker_rod_a_4"))
-    return float(np.linalg.norm(front - back)), float(np.linalg.norm(left - right))
+    return measure.ring_extents_m(model, data)  # type: ignore[arg-type]
 
 
 def _heading_rad(model: object, data: object) -> float:
@@ -59,11 +55,12 @@ def _run(model: object, data: object, seconds: float, controller: Controller | N
         mujoco.mj_step(model, data)
 
 
-def _reel_to(length_m: float) -> Controller:
+def _reel_to(length_m: float | tuple[float, float]) -> Controller:
     """A winch position loop on the encoder (the actuator's activation), at the winches' full speed."""
+    goal = np.broadcast_to(np.asarray(length_m, dtype=float), (2,))
 
     def control(_model: object, data: object) -> None:
-        error = length_m - data.act  # type: ignore[attr-defined]
+        error = goal - data.act  # type: ignore[attr-defined]
         speed = DEFAULT.winch_max_speed_m_s
         data.ctrl[4:6] = np.clip(5.0 * error, -speed, speed)  # type: ignore[attr-defined]
 
@@ -179,3 +176,81 @@ def test_opposite_wheel_commands_yaw_in_the_commanded_direction(model: object, d
     _run(model, data, 3.0, _wheels(-2.0 * direction, 2.0 * direction))
     turned_rad = math.remainder(_heading_rad(model, data) - heading, 2.0 * math.pi)
     assert turned_rad * direction > 0.3, f"turned {turned_rad:.3f} rad"
+
+
+@pytest.mark.timeout(40)
+def test_winches_alone_visit_every_named_shape_continuously_and_stably(model: object) -> None:
+    """One 60 s run: circle -> rover -> intermediate -> sphere -> rover -> circle -> rest, winches only.
+
+    Each leg reels at full winch speed from the previous shape and then waits; the shape is measured at the end
+    of the leg, which is the stated time within which it must be reached. All along, every marker must stay
+    finite and slower than 3 m/s (no snap or jump between shapes), and at the end of each leg slower than
+    5 cm/s (the shape is a rest state, not a moment in a swing).
+    """
+    legs = (
+        ("circle", 2.0),
+        ("rover", 10.0),  # 6 s of reeling at 0.1 m/s, then 4 s to settle
+        ("intermediate", 6.0),
+        ("sphere", 8.0),
+        ("rover", 12.0),
+        ("circle", 10.0),
+        ("circle", 12.0),
+    )
+    assert sum(seconds for _, seconds in legs) == pytest.approx(60.0)
+    data = make_data(model)
+    markers = _site_ids(model, NAMES.markers)
+    previous = np.array(data.site_xpos[markers])  # type: ignore[attr-defined]
+    measured: dict[str, list[tuple[float, measure.MarkerExtents, bool]]] = {}
+    for name, seconds in legs:
+        control = _reel_to(SHAPES[name])
+        steps = round(seconds / DEFAULT.timestep_s)
+        late_speed_m_s = 0.0
+        for step in range(steps):
+            control(model, data)
+            mujoco.mj_step(model, data)
+            current = np.array(data.site_xpos[markers])  # type: ignore[attr-defined]
+            assert np.isfinite(current).all(), f"non-finite marker at t={data.time:.2f} s"  # type: ignore[attr-defined]
+            speed_m_s = float(np.linalg.norm(current - previous, axis=1).max()) / DEFAULT.timestep_s
+            assert speed_m_s < 3.0, f"marker at {speed_m_s:.2f} m/s at t={data.time:.2f} s on the way to {name}"  # type: ignore[attr-defined]
+            if step * DEFAULT.timestep_s > seconds - 0.5:
+                late_speed_m_s = max(late_speed_m_s, speed_m_s)
+            previous = current
+        assert late_speed_m_s < 0.05, f"{name} not at rest: markers at {late_speed_m_s:.3f} m/s"
+        extents = measure.marker_extents(model, data)  # type: ignore[arg-type]
+        entry = (_motor_width_m(model, data), extents, measure.is_sphere(model, data))  # type: ignore[arg-type]
+        measured.setdefault(name, []).append(entry)
+    assert data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0  # type: ignore[attr-defined]
+
+    for w_m, extents, sphere in measured["circle"]:
+        # Flat and W = R·√2 within 3 cm, also after the whole tour.
+        assert w_m == pytest.approx(0.5 * math.sqrt(2.0), abs=0.03)
+        assert extents.height_m < 0.08
+        assert not sphere
+    for w_m, extents, sphere in measured["rover"]:
+        # The paper's rover width 0.5 m within 3 cm both on the way in and on the way back out of the sphere;
+        # long and flat-ish.
+        assert w_m == pytest.approx(0.5, abs=0.03)
+        assert extents.principal_m[0] > 1.1
+        assert extents.roundness < 0.3
+        assert not sphere
+    ((w_m, extents, sphere),) = measured["intermediate"]
+    # Between rover and sphere in every measure: narrower than the rover, taller, rounder, but not round.
+    assert w_m < 0.45
+    assert extents.height_m > 0.3
+    assert 0.3 < extents.roundness < 0.6
+    assert not sphere
+    ((w_m, extents, sphere),) = measured["sphere"]
+    print(f"\nsphere: extents {np.round(extents.principal_m, 3)} m, roundness {extents.roundness:.2f}")
+    assert sphere, f"not a sphere: extents {extents.principal_m}, height {extents.height_m:.3f} m"
+    assert extents.principal_m[0] < 0.7  # a ball about 0.5 m across, not a big ring
+
+
+@pytest.mark.timeout(20)
+def test_shape_table_is_within_the_winch_range(model: object) -> None:
+    low, high = model.actuator_actrange[4]  # type: ignore[attr-defined]
+    for name, lengths in SHAPES.items():
+        for length_m in lengths:
+            assert low <= length_m <= high + 1e-9, name
+    assert SHAPES["circle"][0] == pytest.approx(high)
+    ordered = [SHAPES[n][0] for n in ("circle", "rover", "intermediate", "sphere")]
+    assert ordered == sorted(ordered, reverse=True)

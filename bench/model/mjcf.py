@@ -9,8 +9,10 @@ Layout (world frame: x forward, y left, z up; the ring's centre above the origin
   welded to each other at the other three wheel mounts: the clamps that hold both rods and a motor.
 * Four wheel mounts (XM430 housings) hang between the rods at the clamps, each with a rimless wheel on a hinge.
 * The payload is a free body hanging from four tension-only cords to the mounts. Two winch cables each run from
-  rod A's side node, round a spool on the payload, to rod B's side node; reeling them in pulls the sides of
-  the ring towards the payload, which is what morphs the circle into the rover.
+  their side's front mount through an eyelet on rod A's side node, round a spool in the payload, through an
+  eyelet on rod B's side node to the rear mount. Reeling in first pulls the ring's sides towards the payload
+  (circle to rover), then, with the sides docked on the payload, each side's mounts towards each other, which
+  folds the front and back of the ring up into the sphere (see params.py and shapes.py).
 
 Body, joint, site, tendon and actuator names are the interface to the sensors and the bridge; see NAMES below.
 """
@@ -37,10 +39,16 @@ _ROD_MARKER_AZIMUTHS_DEG = {
     "b": (0.0, 60.0, 120.0, 180.0, 240.0, 300.0),
 }
 
-# Collision classes: everything collides with the ground and nothing else, because the rods, wheels, mounts and
-# payload overlap by construction (stacked rods, wheels beside their motors) and only touch the world.
+# Collision classes: everything collides with the ground. Within the robot only the rods and the payload collide,
+# because the winch cables pull the rods' side nodes against the payload's housing in the sphere; the rest overlaps
+# by construction (stacked rods, wheels beside their motors) and only touches the world.
 _GROUND_BITS = {"contype": "1", "conaffinity": "1"}
 _ROBOT_BITS = {"contype": "2", "conaffinity": "1"}
+_ROD_BITS = {"contype": "6", "conaffinity": "1"}
+_PAYLOAD_BITS = {"contype": "2", "conaffinity": "5"}
+# Each winch cable is anchored at its side's two wheel mounts and runs front mount -> rod A side-node eyelet ->
+# spool -> rod B side-node eyelet -> rear mount.
+_WINCH_MOUNTS = {"left": ("fl", "rl"), "right": ("fr", "rr")}
 
 
 @dataclass(frozen=True)
@@ -149,7 +157,7 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
         "fromto": _fmt(0, 0, 0, chord, 0, 0),
         "density": _fmt(p.rod_density_kg_m3),
         "friction": _fmt(p.rod_ground_friction, 0.005, 0.0001),
-        **_ROBOT_BITS,
+        **_ROD_BITS,
     }
     start = ring.start
     a0 = _sub(
@@ -284,14 +292,14 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
         mass=_fmt(p.payload_mass_kg),
         friction=_fmt(p.payload_ground_friction, 0.005, 0.0001),
         rgba="0.8 0.3 0.2 1",
-        **_ROBOT_BITS,
+        **_PAYLOAD_BITS,
     )
     _sub(payload, "site", name=NAMES.imu_site, pos="0 0 0", size="0.01")
     corners = {"fl": (1, 1), "rl": (-1, 1), "rr": (-1, -1), "fr": (1, -1)}
     for wheel, (cx, cy) in corners.items():
         _sub(payload, "site", name=f"cord_{wheel}", pos=_fmt(cx * sx / 2.0, cy * sy / 2.0, -sz / 2.0))
     for winch, cy in (("left", 1), ("right", -1)):
-        _sub(payload, "site", name=f"spool_{winch}", pos=_fmt(0, cy * sy / 2.0, 0))
+        _sub(payload, "site", name=f"spool_{winch}", pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), 0))
 
     # --- Equality constraints: loop closures and clamps -----------------------------------------------------------
     equality = _sub(root, "equality")
@@ -317,10 +325,10 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
         _sub(cord, "site", site=f"cord_{wheel}")
         _sub(cord, "site", site=f"motor_{wheel}")
     for winch in WINCHES:
+        front, rear = _WINCH_MOUNTS[winch]
         cable = _sub(tendon, "spatial", name=f"winch_{winch}", width="0.002", rgba="0.9 0.9 0.9 1")
-        _sub(cable, "site", site=f"anchor_{winch}_a")
-        _sub(cable, "site", site=f"spool_{winch}")
-        _sub(cable, "site", site=f"anchor_{winch}_b")
+        for site in (f"motor_{front}", f"anchor_{winch}_a", f"spool_{winch}", f"anchor_{winch}_b", f"motor_{rear}"):
+            _sub(cable, "site", site=site)
 
     # --- Actuators --------------------------------------------------------------------------------------------------
     actuator = _sub(root, "actuator")
@@ -390,10 +398,18 @@ def _cord_free_lengths(p: GoatParams) -> dict[str, float]:
 
 
 def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
-    """The winch cable's paid-out length in the circle shape: its geometric length there plus the slack."""
-    sy = p.payload_size_m[1]
-    spool_z = p.wheel_radius_m - p.payload_sag_m
-    leg_horizontal_m = p.ring_radius_m - sy / 2.0
-    leg_a = math.hypot(leg_horizontal_m, p.wheel_radius_m + p.rod_stack_gap_m / 2.0 - spool_z)
-    leg_b = math.hypot(leg_horizontal_m, p.wheel_radius_m - p.rod_stack_gap_m / 2.0 - spool_z)
-    return leg_a + leg_b + p.winch_circle_slack_m
+    """The winch cable's paid-out length in the circle shape: its geometric length there plus the slack.
+
+    The same for both winches: the built pose is symmetric about the x axis, and each cable's front and rear
+    mount sit 45 degrees either side of its side node.
+    """
+    r = p.ring_radius_m
+    half_gap = p.rod_stack_gap_m / 2.0
+    axle_z = p.wheel_radius_m
+    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m)
+    length_m = 0.0
+    for mount_deg, rod_z in ((45.0, axle_z + half_gap), (135.0, axle_z - half_gap)):
+        mount = (r * math.cos(math.radians(mount_deg)), r * math.sin(math.radians(mount_deg)), axle_z)
+        eyelet = (0.0, r, rod_z)
+        length_m += math.dist(mount, eyelet) + math.dist(eyelet, spool)
+    return length_m + p.winch_circle_slack_m

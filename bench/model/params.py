@@ -108,14 +108,27 @@ class GoatParams:
     # [model] kept low: the cable pulls on a rod node of a few tens of grams, and more damping than this makes the
     # one-sided (clamped) winch force ring at the 2 ms step.
     winch_cable_damping_n_s_m: float = 2.0
-    # [model] each winch cable runs from the upper rod's side node, round the winch's spool on the payload, to the
-    # lower rod's side node. Its paid-out length in the circle is the geometric length plus this slack, so that the
-    # circle is held by the rods alone, and the shortest length the winch may reel to (the rover and beyond).
+    # [model] the paper gives no routing; this one is chosen because it reaches all three of the paper's main shapes
+    # with one cable per winch. Each cable is anchored at its side's front wheel mount, runs along the rods to an
+    # eyelet on rod A's side node, into the payload to the spool, back out to an eyelet on rod B's side node and
+    # along to the rear wheel mount. Reeling in first pulls the side nodes towards the payload (the ring ovalises
+    # into the rover); once they dock against the payload's housing, further reeling pulls each side's two mounts
+    # towards each other, which the closed rods can only take by folding their front and back lobes up and over
+    # into the sphere. Anchoring at the side nodes alone (the first model) only ever pinches the ring flat.
+    # The paid-out length in the circle is the geometric length plus this slack, so that the circle is held by the
+    # rods alone.
     winch_circle_slack_m: float = 0.02
-    winch_min_length_m: float = 0.15
-    # [model] measured on this model, not the robot: paying both cables out to this length narrows the width
-    # between the left and right motor pairs (the paper's W) from 0.70 m to about 0.51 m, the rover's ~0.5 m.
-    winch_rover_length_m: float = 0.30
+    # [model] the cable enters the housing through a fairlead on its side face and reaches the spool this far
+    # inboard. Besides being how a winch in a box is built, it keeps the last cable leg from shrinking to zero
+    # length when the side node docks: a leg of length l under tension T has a sideways stiffness T/l, and with l
+    # near zero that stiffness (explicit in the integrator) made the docked rods buzz at ~130 Hz and drift.
+    winch_fairlead_inset_m: float = 0.04
+    # [model] the shortest length the winch may reel to: just past the sphere (see shapes.py), where the cable
+    # pulls ~180 N, under the 205 N stall force; shorter only stalls the winch against the folded rods.
+    winch_min_length_m: float = 0.50
+    # [model] measured on this model, not the robot (see shapes.py): paying both cables out to this length narrows
+    # the width between the left and right motor pairs (the paper's W) from 0.70 m to about 0.50 m, the rover's.
+    winch_rover_length_m: float = 1.12
 
     # --- Ground -----------------------------------------------------------------------------------------------
     # [model] the ground plane's pitch about the world y axis; positive tilts it so that +x runs downhill. The
