@@ -60,7 +60,7 @@ def _reel_to(length_m: float | tuple[float, float]) -> Controller:
     goal = np.broadcast_to(np.asarray(length_m, dtype=float), (2,))
 
     def control(_model: object, data: object) -> None:
-        error = goal - data.act  # type: ignore[attr-defined]
+        error = goal - data.act[4:6]  # type: ignore[attr-defined]
         speed = DEFAULT.winch_max_speed_m_s
         data.ctrl[4:6] = np.clip(5.0 * error, -speed, speed)  # type: ignore[attr-defined]
 
@@ -118,6 +118,27 @@ def test_model_compiles_with_the_named_interface(model: object) -> None:
     wheel = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "wheel_fl")
     assert model.actuator_forcerange[wheel][1] == pytest.approx(4.1)  # type: ignore[attr-defined]
     assert model.actuator_ctrlrange[wheel][1] == pytest.approx(46.0 * 2 * math.pi / 60)  # type: ignore[attr-defined]
+    assert model.actuator_dyntype[wheel] == mujoco.mjtDyn.mjDYN_FILTEREXACT  # type: ignore[attr-defined]
+
+
+@pytest.mark.timeout(20)
+def test_wheel_follows_its_goal_through_the_motor_lag(model: object) -> None:
+    """With gravity off the wheel carries no load, so its velocity is the motor's lag alone: a step goal is not
+    reached within a quarter of the time constant (first order: 22 %, with 0.2 rad/s of margin), and is held
+    within 0.1 rad/s after five time constants."""
+    data = make_data(model)
+    model.opt.gravity[:] = 0.0  # type: ignore[attr-defined]
+    try:
+        wheel = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "wheel_fl")
+        dof = model.jnt_dofadr[wheel]  # type: ignore[attr-defined]
+        tau_s = DEFAULT.wheel_velocity_time_constant_s
+        data.ctrl[0] = 2.0  # type: ignore[attr-defined]
+        _run(model, data, tau_s / 4.0)
+        assert data.qvel[dof] < 2.0 * (1.0 - math.exp(-0.25)) + 0.2  # type: ignore[attr-defined]
+        _run(model, data, 5.0 * tau_s)
+        assert data.qvel[dof] == pytest.approx(2.0, abs=0.1)  # type: ignore[attr-defined]
+    finally:
+        model.opt.gravity[:] = (0.0, 0.0, -DEFAULT.gravity_m_s2)  # type: ignore[attr-defined]
 
 
 @pytest.mark.timeout(30)

@@ -333,13 +333,21 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     # --- Actuators --------------------------------------------------------------------------------------------------
     actuator = _sub(root, "actuator")
     max_speed = p.motor_no_load_speed_rad_s
+    kv = p.wheel_velocity_gain_n_m_s_rad
     for wheel in WHEELS:
+        # The control is the goal velocity; the activation is that goal through the motor's first-order velocity
+        # loop, and the torque kv·(activation − joint velocity), clamped at stall, is a velocity servo on it.
         _sub(
             actuator,
-            "velocity",
+            "general",
             name=f"wheel_{wheel}",
             joint=f"wheel_{wheel}",
-            kv=_fmt(p.wheel_velocity_gain_n_m_s_rad),
+            dyntype="filterexact",
+            dynprm=_fmt(p.wheel_velocity_time_constant_s),
+            gaintype="fixed",
+            gainprm=_fmt(kv),
+            biastype="affine",
+            biasprm=_fmt(0.0, 0.0, -kv),
             ctrlrange=_fmt(-max_speed, max_speed),
             forcerange=_fmt(-p.motor_stall_torque_n_m, p.motor_stall_torque_n_m),
         )
@@ -371,7 +379,8 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     _sub(sensor, "framequat", name=NAMES.imu_orientation, objtype="site", objname=NAMES.imu_site)
 
     keyframe = _sub(root, "keyframe")
-    _sub(keyframe, "key", name=NAMES.circle_keyframe, act=_fmt(circle_length, circle_length))
+    # Wheel filters at rest, winches paid out to the circle.
+    _sub(keyframe, "key", name=NAMES.circle_keyframe, act=_fmt(0, 0, 0, 0, circle_length, circle_length))
 
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

@@ -80,6 +80,10 @@ class GoatParams:
     # [model] proportional gain of the velocity servo. Torque saturates at the stall torque, so the gain only sets
     # how stiffly the wheel tracks below saturation; the motor's own velocity-loop dynamics are the sensors item's.
     wheel_velocity_gain_n_m_s_rad: float = 2.0
+    # [model] the XM430's own velocity loop, seen from the bus, as a first-order lag on the goal velocity: the
+    # e-Manual gives no bandwidth; a PI loop at the firmware's default gains settles a step in roughly 0.1 s, i.e.
+    # three time constants of 30 ms. It also keeps a step in the goal from reaching the wheel as a torque step.
+    wheel_velocity_time_constant_s: float = 0.03
 
     # --- Payload ----------------------------------------------------------------------------------------------
     # [paper] "a payload of up to 2 kg (battery, computer, IMU, the two winches)"; the model takes the maximum.
