@@ -22,6 +22,7 @@ TIMING_COUPLED = frozenset(
         "test_mti_cli.py",
         "test_probe_motors.py",
         "test_demo.py",
+        "test_sim_bridge.py",
     }
 )
 RERUNS = 2

@@ -24,12 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bench.model.params import DEFAULT, GoatParams
+from bench.model.shapes import SHAPES
 from bench.sim.motors import SimMotorPlant
 from bench.sim.play import Driver, Player
 from bench.sim.robot import PlantReadings, SimRobot
 from bench.sim.scenario import Drive, Fault, Scenario
 from bench.sim.sensors import ImuBias, ImuNoise, NoiseBurst, noisy_imu
-from bench.sim.shapes import tendon_lengths_m
 from drivers.fake.mti import FakeMti, ImuTruth
 from drivers.fake.xm430 import FakeXM430Bus
 from goatd.config import Config
@@ -244,7 +244,7 @@ class Bridge:
 
 def _start_lengths(scenario: Scenario | None, params: GoatParams) -> tuple[float, float]:
     if scenario is None:
-        return tendon_lengths_m("circle", params)
+        return SHAPES["circle"]
     if scenario.start_tendon_m:
         return (scenario.start_tendon_m[0], scenario.start_tendon_m[1])
-    return tendon_lengths_m(scenario.start_shape, params)
+    return SHAPES[scenario.start_shape]

@@ -31,6 +31,7 @@ import numpy as np
 
 from bench.model.mjcf import NAMES
 from bench.model.params import DEFAULT
+from bench.model.shapes import SHAPES
 from bench.sim.mocap import ASSET_NAME
 from bench.sim.motors import SimMotorPlant
 from bench.sim.play import OpenLoopDriver, Player
@@ -46,7 +47,6 @@ from bench.sim.sensors import (
     noisy_imu,
     noisy_present,
 )
-from bench.sim.shapes import tendon_lengths_m
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.mti import ImuTruth
 from goatd.config import to_dict
@@ -58,7 +58,8 @@ SLICE_S = 0.01
 CLOCK_OFFSET_RANGE_S = (-5.0, 5.0)
 """Mocap PC clock minus robot clock, drawn uniformly per run."""
 MOCAP_LEAD_S = (0.5, 3.0)
-"""The take starts this long before the robot log, and ends this long after it (drawn separately)."""
+"""The take starts this long before the robot log, and ends this long after it (drawn separately; at most a fifth
+of the run each)."""
 MARKER_JITTER_M = 0.0003
 """OptiTrack Prime cameras: sub-millimetre marker noise in a calibrated volume."""
 OCCLUSIONS_PER_MARKER_MINUTE = 1.0
@@ -116,7 +117,7 @@ def generate_run(
     start = (
         (scenario.start_tendon_m[0], scenario.start_tendon_m[1])
         if scenario.start_tendon_m
-        else tendon_lengths_m(scenario.start_shape, params)
+        else SHAPES[scenario.start_shape]
     )
     robot.settle_winches(start)
     t0_sim = robot.t_s
@@ -130,8 +131,10 @@ def generate_run(
 
     slices = round(scenario.duration_s / SLICE_S)
     per_tick = max(1, round(1.0 / (log_rate_hz * SLICE_S)))
-    log_start = int(rng.uniform(*MOCAP_LEAD_S) / SLICE_S)
-    log_end = slices - int(rng.uniform(*MOCAP_LEAD_S) / SLICE_S)
+    # Short runs (tests) get proportionally short leads, so that most of the run is still logged.
+    lead = (MOCAP_LEAD_S[0], max(MOCAP_LEAD_S[0], min(MOCAP_LEAD_S[1], scenario.duration_s / 5.0)))
+    log_start = int(rng.uniform(*lead) / SLICE_S)
+    log_end = slices - int(rng.uniform(*lead) / SLICE_S)
     if log_end - log_start < per_tick:
         raise ValueError(f"{scenario.name}: duration_s {scenario.duration_s} leaves no time for the robot log")
     robot_epoch = EPOCH_UNIX_S + 3600.0 * run_index
@@ -189,6 +192,8 @@ def generate_run(
             imu_t = robot.t_s - t0_sim
             imu_sample = as_float32(noisy_imu(readings.imu, rng, imu_noise, bias, burst.factor(robot.t_s)))
             markers[k] = robot.marker_positions_m()
+        # The footer on the robot's clock too, so that a seed always gives the same bytes.
+        writer.close(t=robot_epoch + log_end * SLICE_S)
 
     markers += rng.normal(0.0, MARKER_JITTER_M, markers.shape)
     _occlude(markers, rng)

@@ -10,14 +10,11 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
-import mujoco
-import numpy as np
-
-from bench.model.mjcf import NAMES
+from bench.model.measure import motor_width_m
+from bench.model.shapes import SHAPES
 from bench.sim.robot import SimRobot
 from bench.sim.scenario import Drive, Event, Fault
 from bench.sim.sensors import NoiseBurst
-from bench.sim.shapes import tendon_lengths_m
 from drivers.interfaces import WHEELS, WINCHES
 
 LEFT_WHEELS = (0, 1)
@@ -51,8 +48,6 @@ class OpenLoopDriver(Driver):
         self.wheel_command_m_s = (0.0, 0.0)
         """Last (left, right) rim speeds commanded: the two wheel-command inputs of the estimator."""
         self.tendon_command_m = tuple(robot.readings().winch_length_m)
-        m = robot.model
-        self._motor_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in NAMES.motor_sites]
 
     def drive(self, command: Drive) -> None:
         self.command = command
@@ -64,8 +59,7 @@ class OpenLoopDriver(Driver):
             self.robot.set_winch(k, length)
 
     def width_m(self) -> float:
-        fl, rl, rr, fr = (self.robot.data.site_xpos[i] for i in self._motor_sites)
-        return float(np.linalg.norm((fl + rl) / 2.0 - (fr + rr) / 2.0))
+        return motor_width_m(self.robot.model, self.robot.data)
 
     def update(self) -> None:
         """Recompute the wheel goals from the held command (call at the control rate)."""
@@ -106,7 +100,7 @@ class Player:
         if event.drive is not None:
             self.driver.drive(event.drive)
         elif event.morph is not None:
-            self.driver.morph(tendon_lengths_m(event.morph, self.robot.params), event.morph)
+            self.driver.morph(SHAPES[event.morph], event.morph)
         elif event.tendon_m:
             self.driver.morph((event.tendon_m[0], event.tendon_m[1]), None)
         elif event.fault is not None:

@@ -26,12 +26,13 @@ from typing import Any
 
 import yaml
 
-from bench.sim.shapes import SHAPE_NAMES
+from bench.model.shapes import SHAPES
 from drivers.interfaces import WHEELS, WINCHES
 from goatd.config import section, to_dict
 from goatd.errors import ConfigError
 from goatd.schema import setting
 
+SHAPE_NAMES: tuple[str, ...] = tuple(SHAPES)
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 NAME_PATTERN = r"[a-z0-9][a-z0-9_]{0,63}"
 MAX_LIN_M_S = 0.5
