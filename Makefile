@@ -23,8 +23,10 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# The timing-sensitive suite runs alone; the long physics runs then share every core among themselves.
 test: lint typecheck
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not long"
+	$(BIN)/python -m pytest -q -m long -n auto
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

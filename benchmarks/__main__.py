@@ -7,7 +7,7 @@ import platform
 import sys
 import time
 
-SUITES = ("benchmarks.bus", "benchmarks.mti")
+SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim")
 
 
 def table(rows: list[dict[str, object]]) -> str:

@@ -219,13 +219,14 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     for wheel, azimuth_deg in zip(WHEELS, p.wheel_azimuths_deg, strict=True):
         azimuth = math.radians(azimuth_deg)
         seg_a = round(ring.node_index("a", azimuth)) % ring.n
-        # The mount is built aligned with the world so that every wheel axle is along y in the circle shape.
+        side = 1.0 if math.sin(azimuth) > 0 else -1.0
+        axle_yaw = azimuth - side * math.pi / 2.0 if p.wheel_tangent else 0.0
         mount = _sub(
             bodies["a"][seg_a],
             "body",
             name=f"mount_{wheel}",
             pos=_fmt(0, 0, -half_gap),
-            quat=_yaw_quat(-ring.heading("a", seg_a)),
+            quat=_yaw_quat(axle_yaw - ring.heading("a", seg_a)),
         )
         _sub(
             mount,
@@ -238,7 +239,6 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
             **_ROBOT_BITS,
         )
         _sub(mount, "site", name=f"motor_{wheel}", pos="0 0 0", size="0.01")
-        side = 1.0 if math.sin(azimuth) > 0 else -1.0
         wheel_body = _sub(mount, "body", name=f"wheel_{wheel}", pos=_fmt(0, side * p.wheel_outboard_offset_m, 0))
         _sub(wheel_body, "joint", name=f"wheel_{wheel}", type="hinge", axis="0 1 0")
         for j in range(p.wheel_spoke_count):

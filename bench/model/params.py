@@ -68,6 +68,7 @@ class GoatParams:
     wheel_mass_kg: float = 0.06
     # [model] the wheel sits outboard of its motor so that it clears the rods.
     wheel_outboard_offset_m: float = 0.05
+    wheel_tangent: bool = False
     # [matl] rubber-tipped spokes on a lab floor: sliding ~1, with small torsional and rolling resistance.
     wheel_friction: tuple[float, float, float] = (1.0, 0.01, 0.001)
     # [XM430] 82 g, 28.5 x 46.5 x 34 mm.

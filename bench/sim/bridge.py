@@ -57,6 +57,8 @@ class RealTimeStats:
     """Slices that started more than one slice late."""
     max_lateness_s: float = 0.0
     resyncs: int = 0
+    wall_s: float = 0.0
+    """Wall time from the first slice to the end of the last."""
     lateness_s: list[float] = field(default_factory=list)
 
     def summary(self, slice_s: float) -> dict[str, float]:
@@ -64,6 +66,8 @@ class RealTimeStats:
         late = np.asarray(self.lateness_s) if self.lateness_s else np.zeros(1)
         return {
             "simulated_s": simulated,
+            "wall_s": self.wall_s,
+            "simulated_per_wall": simulated / self.wall_s if self.wall_s else 0.0,
             "busy_fraction": self.busy_s / simulated if simulated else 0.0,
             "real_time_capacity": simulated / self.busy_s if self.busy_s else math.inf,
             "late_slices": float(self.late_slices),
@@ -183,7 +187,7 @@ class Bridge:
         end_s = math.inf if duration_s is None else duration_s
         if self.scenario is not None:
             end_s = min(end_s, self.scenario.duration_s)
-        t0 = time.monotonic()
+        t0 = started = time.monotonic()
         k = 0
         while not stop.is_set() and self.run_time_s < end_s:
             due = t0 + k * self.slice_s
@@ -205,6 +209,7 @@ class Bridge:
             st.max_lateness_s = max(st.max_lateness_s, lateness)
             if lateness > self.slice_s:
                 st.late_slices += 1
+            st.wall_s = done - started
             k += 1
 
     def _slice(self) -> None:

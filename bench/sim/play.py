@@ -7,13 +7,16 @@ hardware-in-the-loop bridge forwards them to the daemon, which drives the robot 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 from bench.model.measure import motor_width_m
+from bench.model.params import DEFAULT
 from bench.model.shapes import SHAPES
 from bench.sim.robot import SimRobot
-from bench.sim.scenario import Drive, Event, Fault
+from bench.sim.scenario import Drive, Event, Fault, Scenario
 from bench.sim.sensors import NoiseBurst
 from drivers.interfaces import WHEELS, WINCHES
 
@@ -120,3 +123,33 @@ class Player:
             robot.knock((fx, fy, fz), fault.knock.duration_s)
         elif fault.noise_burst is not None:
             self.burst.start(robot.t_s, fault.noise_burst.scale, fault.noise_burst.duration_s)
+
+
+def play_open_loop(
+    scenario: Scenario,
+    seed: int,
+    *,
+    seconds: float | None = None,
+    check_every_s: float = 1.0,
+    check: Callable[[SimRobot, float], None] | None = None,
+) -> SimRobot:
+    """Play ``scenario`` (for ``seconds`` of run time, default its duration) under :class:`OpenLoopDriver`,
+    with no sensors, calling ``check(robot, run_time_s)`` every ``check_every_s``: the stability tests' loop."""
+    robot = SimRobot(replace(DEFAULT, ground_slope_rad=math.radians(scenario.ground_slope_deg)))
+    start = scenario.start_tendon_m or SHAPES[scenario.start_shape]
+    robot.settle_winches((start[0], start[1]))
+    t0 = robot.t_s
+    driver = OpenLoopDriver(robot)
+    player = Player(robot, scenario.timeline(seed), driver, NoiseBurst())
+    slice_s = 0.01
+    per_tick = 5
+    per_check = max(1, round(check_every_s / slice_s))
+    total = round((scenario.duration_s if seconds is None else seconds) / slice_s)
+    for k in range(total):
+        player.advance_to(robot.t_s - t0)
+        if k % per_tick == 0:
+            driver.update()
+        robot.advance(slice_s)
+        if check is not None and (k + 1) % per_check == 0:
+            check(robot, robot.t_s - t0)
+    return robot
