@@ -49,13 +49,18 @@ def settings_for(fake: FakeXM430Bus, **changes: object) -> MotorsSettings:
     # of ~50 ms were seen: the longest adapter latency and a 20 ms margin (reply timeouts of ~52 ms) keep such
     # hiccups from passing for faults, and the read budget has room for every retry, the fallback and the
     # diagnosis. Timing and budget tests pass their own.
+    # The geometry is pinned (0.1 m wheels, 1 cm spool) so that the expected values below are round numbers,
+    # whatever the config's defaults become.
+    defaults = MotorsSettings()
     base: dict[str, object] = {
         "port": fake.path,
         "latency_timer_s": 0.016,
         "reply_margin_s": 0.02,
         "read_budget_s": 1.0,
+        "wheels": dataclasses.replace(defaults.wheels, radius_m=0.10),
+        "winches": dataclasses.replace(defaults.winches, spool_radius_m=0.01),
     }
-    return dataclasses.replace(MotorsSettings(), **(base | changes))  # type: ignore[arg-type]
+    return dataclasses.replace(defaults, **(base | changes))  # type: ignore[arg-type]
 
 
 @pytest.fixture

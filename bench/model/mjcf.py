@@ -299,7 +299,12 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     for wheel, (cx, cy) in corners.items():
         _sub(payload, "site", name=f"cord_{wheel}", pos=_fmt(cx * sx / 2.0, cy * sy / 2.0, -sz / 2.0))
     for winch, cy in (("left", 1), ("right", -1)):
-        _sub(payload, "site", name=f"spool_{winch}", pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), 0))
+        _sub(
+            payload,
+            "site",
+            name=f"spool_{winch}",
+            pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), _spool_z_m(p)),
+        )
 
     # --- Equality constraints: loop closures and clamps -----------------------------------------------------------
     equality = _sub(root, "equality")
@@ -406,6 +411,10 @@ def _cord_free_lengths(p: GoatParams) -> dict[str, float]:
     return lengths
 
 
+def _spool_z_m(p: GoatParams) -> float:
+    return p.winch_fairlead_height_m - p.payload_size_m[2] / 2.0
+
+
 def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
     """The winch cable's paid-out length in the circle shape: its geometric length there plus the slack.
 
@@ -415,7 +424,7 @@ def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
     r = p.ring_radius_m
     half_gap = p.rod_stack_gap_m / 2.0
     axle_z = p.wheel_radius_m
-    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m)
+    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m + _spool_z_m(p))
     length_m = 0.0
     for mount_deg, rod_z in ((45.0, axle_z + half_gap), (135.0, axle_z - half_gap)):
         mount = (r * math.cos(math.radians(mount_deg)), r * math.sin(math.radians(mount_deg)), axle_z)

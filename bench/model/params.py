@@ -128,6 +128,7 @@ class GoatParams:
     # length when the side node docks: a leg of length l under tension T has a sideways stiffness T/l, and with l
     # near zero that stiffness (explicit in the integrator) made the docked rods buzz at ~130 Hz and drift.
     winch_fairlead_inset_m: float = 0.04
+    winch_fairlead_height_m: float = 0.035
     # [model] the shortest length the winch may reel to: just past the sphere (see shapes.py), where the cable
     # pulls ~180 N, under the 205 N stall force; shorter only stalls the winch against the folded rods.
     winch_min_length_m: float = 0.50

@@ -1,9 +1,10 @@
-"""``goatd demo`` (what ``make run`` runs): the emulated robot driven through the real drivers, no hardware.
+"""``goatd demo`` (what ``make run`` runs): the simulated robot driven through the real drivers, no hardware.
 
-It starts the XM430-W350 bus emulator and the MTi emulator on pseudo-terminals, each in its own process as real
-devices would be, brings both up with the real drivers exactly as on the robot, and drives a scripted session
-(forward, yaw, morph, stop) at the control rate, showing what the drivers read. The asyncio daemon with the
-estimator and the PID replaces the scripted loop in a later issue; the emulated devices and the drivers stay.
+It starts ``goatd sim`` in its own process (the MuJoCo GOAT behind the emulated XM430-W350 bus and MTi on
+pseudo-terminals, as real devices would sit outside the daemon), brings both up with the real drivers exactly as
+on the robot, and drives a scripted session (forward, yaw, morph to the rover, forward, back to the circle) at
+the control rate, showing what the drivers read. The asyncio daemon with the estimator and the PID replaces the
+scripted loop in a later issue; the simulated robot and the drivers stay.
 """
 
 from __future__ import annotations
@@ -14,24 +15,27 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from types import FrameType
 
 from drivers.errors import MotorError
 from drivers.interfaces import Imu, MotorBus, MotorSample
 
-# (start s, forward m/s, yaw rad/s, tendon left m, tendon right m): a loop of what the robot does in the lab.
-SCRIPT: tuple[tuple[float, float, float, float, float], ...] = (
-    (0.0, 0.0, 0.0, 0.30, 0.30),
-    (2.0, 0.3, 0.0, 0.30, 0.30),
-    (6.0, 0.0, 0.8, 0.30, 0.30),
-    (9.0, 0.0, 0.0, 0.22, 0.22),
-    (12.0, 0.4, 0.0, 0.22, 0.22),
-    (15.0, 0.0, 0.0, 0.30, 0.30),
+# (start s, forward m/s, yaw rad/s, shape): a loop of what the robot does in the lab.
+SCRIPT: tuple[tuple[float, float, float, str], ...] = (
+    (0.0, 0.0, 0.0, "circle"),
+    (2.0, 0.3, 0.0, "circle"),
+    (6.0, -0.3, 0.0, "circle"),
+    (10.0, 0.0, 0.8, "circle"),
+    (14.0, 0.0, 0.0, "rover"),
+    (22.0, 0.3, 0.0, "rover"),
+    (26.0, -0.3, 0.0, "rover"),
+    (30.0, 0.0, 0.0, "circle"),
 )
-SCRIPT_PERIOD_S = 18.0
-TRACK_WIDTH_M = 0.8
-"""Placeholder wheel separation for mixing the scripted yaw until the estimator supplies the width W."""
+SCRIPT_PERIOD_S = 38.0
+TRACK_WIDTH_M = 0.70
+"""The circle's width W between the left and right motors, for mixing the scripted yaw until the estimator
+supplies the live width."""
 BUS_FAULT_LIMIT_S = 0.5
 """A bus that keeps failing this long ends the demo; shorter failures are ridden out (ROBOTIS' driver uses 500 ms)."""
 
@@ -43,8 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bench.model.shapes import SHAPES
+    from bench.sim.process import sim_in_subprocess
     from drivers.dynamixel.bus import DynamixelBus
-    from drivers.fake.process import fake_in_subprocess
     from drivers.xsens.mti import XsensMti
     from goatd import config
 
@@ -52,10 +57,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.rate > 0:
         print("goatd demo: --rate must be positive", file=sys.stderr)
         return 2
-    wheels = cfg.motors.wheels
-    ids = [m.id for m in (wheels.front_left, wheels.rear_left, wheels.rear_right, wheels.front_right)]
-    ids += [cfg.motors.winches.left.id, cfg.motors.winches.right.id]
-
     stop = False
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -64,25 +65,30 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    # Ctrl-C in a terminal reaches the emulators too (same process group); they exit cleanly on SIGINT.
+    # Ctrl-C in a terminal reaches the simulator too (same process group); it exits cleanly on SIGINT.
 
-    id_list = ",".join(str(i) for i in ids)
-    with (
-        fake_in_subprocess("motors", "--ids", id_list, "--baud", str(cfg.motors.baudrate)) as fake_bus,
-        fake_in_subprocess("imu", "--rate", str(cfg.imu.rate_hz), "--baud", str(cfg.imu.baudrate)) as fake_imu,
-    ):
-        print(f"motor bus emulator on {fake_bus.path}, IMU emulator on {fake_imu.path}", flush=True)
-        motors = DynamixelBus(dataclasses.replace(cfg.motors, port=fake_bus.path))
-        imu = XsensMti(dataclasses.replace(cfg.imu, port=fake_imu.path))
+    sim_args = ["--no-zenoh"] + (["--config", args.config] if args.config else [])
+    with sim_in_subprocess(*sim_args) as sim:
+        print(f"simulated GOAT: motor bus on {sim.motor_port}, IMU on {sim.imu_port}", flush=True)
+        motors = DynamixelBus(dataclasses.replace(cfg.motors, port=sim.motor_port))
+        imu = XsensMti(dataclasses.replace(cfg.imu, port=sim.imu_port))
         # The IMU first: its configuration can outlast the motors' bus watchdog, which would then trip at once.
         with imu, motors:
             print("bring-up done: 4 wheels (velocity mode), 2 winches (extended position), MTi streaming", flush=True)
-            _drive(motors, imu, 1.0 / args.rate, args.seconds, lambda: stop)
+            _drive(motors, imu, 1.0 / args.rate, args.seconds, lambda: stop, shapes=SHAPES)
     print("\nstopped: wheels at zero, wheel torque off", flush=True)
     return 0
 
 
-def _drive(motors: MotorBus, imu: Imu, period_s: float, seconds: float, stopped: Callable[[], bool]) -> None:
+def _drive(
+    motors: MotorBus,
+    imu: Imu,
+    period_s: float,
+    seconds: float,
+    stopped: Callable[[], bool],
+    *,
+    shapes: Mapping[str, tuple[float, float]],
+) -> None:
     t0 = time.monotonic()
     tick = 0
     last_shown = -math.inf
@@ -92,7 +98,8 @@ def _drive(motors: MotorBus, imu: Imu, period_s: float, seconds: float, stopped:
         elapsed = now - t0
         if elapsed >= seconds:
             break
-        forward, yaw, tendon_l, tendon_r = _script(elapsed % SCRIPT_PERIOD_S)
+        forward, yaw, shape = _script(elapsed % SCRIPT_PERIOD_S)
+        tendon_l, tendon_r = shapes[shape]
         try:
             sample = motors.read()
             left = forward - TRACK_WIDTH_M / 2 * yaw
@@ -116,12 +123,12 @@ def _drive(motors: MotorBus, imu: Imu, period_s: float, seconds: float, stopped:
     motors.write_wheels((0.0, 0.0, 0.0, 0.0))
 
 
-def _script(t_s: float) -> tuple[float, float, float, float]:
+def _script(t_s: float) -> tuple[float, float, str]:
     current = SCRIPT[0]
     for step in SCRIPT:
         if step[0] <= t_s:
             current = step
-    return current[1], current[2], current[3], current[4]
+    return current[1], current[2], current[3]
 
 
 def _show(elapsed: float, forward: float, yaw: float, sample: MotorSample, imu: Imu) -> None:
