@@ -161,6 +161,32 @@ def test_drivers_bring_up_the_simulated_robot_and_close_the_loop_through_its_byt
     assert stats["simulated_s"] > 1.5 and stats["real_time_capacity"] > 1.0
 
 
+def test_goatd_probe_sees_the_simulated_robot_as_hardware() -> None:
+    with sim("--no-zenoh") as running:
+        motors = subprocess.run(
+            [sys.executable, "-m", "goatd", "probe", "motors", "--port", running.motor_port, "--json"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        imu = subprocess.run(
+            [sys.executable, "-m", "goatd", "probe", "imu", "--port", running.imu_port, "--seconds", "2", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        running.stop()
+    assert motors.returncode == 0, motors.stderr
+    found = [json.loads(line) for line in motors.stdout.splitlines()]
+    assert sorted(m["motor_id"] for m in found) == [11, 12, 13, 14, 21, 22]
+    assert all(m["model_number"] == 1020 for m in found)
+    assert imu.returncode == 0, imu.stderr
+    report = json.loads(imu.stdout)
+    assert report["rate_hz"] == pytest.approx(100.0, rel=0.3)
+
+
 def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: Path) -> None:
     port = _free_port()
     csv_path = tmp_path / "take.csv"

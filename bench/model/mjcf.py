@@ -220,7 +220,10 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
         azimuth = math.radians(azimuth_deg)
         seg_a = round(ring.node_index("a", azimuth)) % ring.n
         side = 1.0 if math.sin(azimuth) > 0 else -1.0
-        axle_yaw = azimuth - side * math.pi / 2.0 if p.wheel_tangent else 0.0
+        # The motor is clamped across the rods, so its axle lies along the ring's radius and its wheel rolls along
+        # the ring's tangent (see wheel_azimuths_deg). The axle's +y points to the robot's left on both sides, so
+        # that a positive wheel velocity rolls every wheel forward.
+        axle_yaw = azimuth - side * math.pi / 2.0
         mount = _sub(
             bodies["a"][seg_a],
             "body",
@@ -299,12 +302,7 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     for wheel, (cx, cy) in corners.items():
         _sub(payload, "site", name=f"cord_{wheel}", pos=_fmt(cx * sx / 2.0, cy * sy / 2.0, -sz / 2.0))
     for winch, cy in (("left", 1), ("right", -1)):
-        _sub(
-            payload,
-            "site",
-            name=f"spool_{winch}",
-            pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), _spool_z_m(p)),
-        )
+        _sub(payload, "site", name=f"spool_{winch}", pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), 0))
 
     # --- Equality constraints: loop closures and clamps -----------------------------------------------------------
     equality = _sub(root, "equality")
@@ -411,10 +409,6 @@ def _cord_free_lengths(p: GoatParams) -> dict[str, float]:
     return lengths
 
 
-def _spool_z_m(p: GoatParams) -> float:
-    return p.winch_fairlead_height_m - p.payload_size_m[2] / 2.0
-
-
 def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
     """The winch cable's paid-out length in the circle shape: its geometric length there plus the slack.
 
@@ -424,7 +418,7 @@ def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
     r = p.ring_radius_m
     half_gap = p.rod_stack_gap_m / 2.0
     axle_z = p.wheel_radius_m
-    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m + _spool_z_m(p))
+    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m)
     length_m = 0.0
     for mount_deg, rod_z in ((45.0, axle_z + half_gap), (135.0, axle_z - half_gap)):
         mount = (r * math.cos(math.radians(mount_deg)), r * math.sin(math.radians(mount_deg)), axle_z)

@@ -68,7 +68,6 @@ class GoatParams:
     wheel_mass_kg: float = 0.06
     # [model] the wheel sits outboard of its motor so that it clears the rods.
     wheel_outboard_offset_m: float = 0.05
-    wheel_tangent: bool = False
     # [matl] rubber-tipped spokes on a lab floor: sliding ~1, with small torsional and rolling resistance.
     wheel_friction: tuple[float, float, float] = (1.0, 0.01, 0.001)
     # [XM430] 82 g, 28.5 x 46.5 x 34 mm.
@@ -100,8 +99,8 @@ class GoatParams:
     # winch cables. The cords are
     # tension-only springs (a deadband up to their free length); this stiffness is that of a braided cord plus
     # its knots, and is stiff enough that the payload's sag grows only a centimetre or two under its weight.
-    cord_stiffness_n_m: float = 3000.0
-    cord_damping_n_s_m: float = 10.0
+    cord_stiffness_n_m: float = 100.0
+    cord_damping_n_s_m: float = 20.0
 
     # --- Winches ----------------------------------------------------------------------------------------------
     # [paper] two winches on the payload reel tendons in and out; [XM430] they are the bus's two further XM430s.
@@ -128,13 +127,12 @@ class GoatParams:
     # length when the side node docks: a leg of length l under tension T has a sideways stiffness T/l, and with l
     # near zero that stiffness (explicit in the integrator) made the docked rods buzz at ~130 Hz and drift.
     winch_fairlead_inset_m: float = 0.04
-    winch_fairlead_height_m: float = 0.035
     # [model] the shortest length the winch may reel to: just past the sphere (see shapes.py), where the cable
     # pulls ~180 N, under the 205 N stall force; shorter only stalls the winch against the folded rods.
     winch_min_length_m: float = 0.50
     # [model] measured on this model, not the robot (see shapes.py): paying both cables out to this length narrows
     # the width between the left and right motor pairs (the paper's W) from 0.70 m to about 0.50 m, the rover's.
-    winch_rover_length_m: float = 1.12
+    winch_rover_length_m: float = 1.15
 
     # --- Ground -----------------------------------------------------------------------------------------------
     # [model] the ground plane's pitch about the world y axis; positive tilts it so that +x runs downhill. The

@@ -174,8 +174,13 @@ class SimMotorPlant(MotorPlant):
         return present
 
 
+MOVING_RAD_S = 0.05
+"""Above two velocity units (0.024 rad/s each): below it the shaft counts as still and draws no running current,
+so a wheel held at zero does not flicker ±0.1 A with the model's micro-motion."""
+
+
 def _current_a(torque_n_m: float, velocity_rad_s: float) -> float:
     """Motor current for an output torque: torque over k_t plus the no-load draw in the direction of motion."""
-    friction = math.copysign(NO_LOAD_CURRENT_A, velocity_rad_s) if abs(velocity_rad_s) > 1e-3 else 0.0
+    friction = math.copysign(NO_LOAD_CURRENT_A, velocity_rad_s) if abs(velocity_rad_s) > MOVING_RAD_S else 0.0
     current = torque_n_m / TORQUE_CONSTANT_NM_PER_A + friction
     return max(-XM430_W350_STALL_CURRENT_A, min(XM430_W350_STALL_CURRENT_A, current))
