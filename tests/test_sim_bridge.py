@@ -183,7 +183,7 @@ def test_goatd_probe_sees_the_simulated_robot_as_hardware() -> None:
     assert sorted(m["motor_id"] for m in found) == [11, 12, 13, 14, 21, 22]
     assert all(m["model_number"] == 1020 for m in found)
     assert imu.returncode == 0, imu.stderr
-    report = json.loads(imu.stdout)
+    report = json.loads(imu.stdout.splitlines()[-1])
     assert report["rate_hz"] == pytest.approx(100.0, rel=0.3)
 
 

@@ -99,8 +99,8 @@ class GoatParams:
     # winch cables. The cords are
     # tension-only springs (a deadband up to their free length); this stiffness is that of a braided cord plus
     # its knots, and is stiff enough that the payload's sag grows only a centimetre or two under its weight.
-    cord_stiffness_n_m: float = 100.0
-    cord_damping_n_s_m: float = 20.0
+    cord_stiffness_n_m: float = 3000.0
+    cord_damping_n_s_m: float = 10.0
 
     # --- Winches ----------------------------------------------------------------------------------------------
     # [paper] two winches on the payload reel tendons in and out; [XM430] they are the bus's two further XM430s.
@@ -132,7 +132,7 @@ class GoatParams:
     winch_min_length_m: float = 0.50
     # [model] measured on this model, not the robot (see shapes.py): paying both cables out to this length narrows
     # the width between the left and right motor pairs (the paper's W) from 0.70 m to about 0.50 m, the rover's.
-    winch_rover_length_m: float = 1.15
+    winch_rover_length_m: float = 1.12
 
     # --- Ground -----------------------------------------------------------------------------------------------
     # [model] the ground plane's pitch about the world y axis; positive tilts it so that +x runs downhill. The

@@ -26,6 +26,6 @@ SHAPES: dict[str, tuple[float, float]] = {
     # (C) Swept from 0.85 m down to 0.50 m in 2-5 cm steps for the roundest marker cloud: 0.63 m gave extents
     # 0.55 x 0.52 x 0.46 m (roundness 0.85), 0.48 m tall, the lobes folded over the payload until front and back
     # are 0.24 m apart. The cables pull ~155 N there, three quarters of the winches' stall force.
-    "sphere": (0.60, 0.60),
+    "sphere": (0.63, 0.63),
 }
 """Winch lengths (left, right) in metres for each named shape."""
