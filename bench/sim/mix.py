@@ -137,23 +137,18 @@ def generate(
 
 
 def _git_revision() -> str:
+    """The generator's commit, marked -dirty when tracked files differ from it."""
+    revision = _git("rev-parse", "--short", "HEAD")
+    if revision is None:
+        return "unknown"
+    return revision + ("-dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-            cwd=Path(__file__).resolve().parent,
+            ["git", *args], capture_output=True, text=True, timeout=5, check=True, cwd=Path(__file__).resolve().parent
         )
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"],
-        capture_output=True,
-        text=True,
-        timeout=5,
-        check=False,
-        cwd=Path(__file__).resolve().parent,
-    ).stdout.strip()
-    return out.stdout.strip() + ("-dirty" if dirty else "")
+        return None
+    return out.stdout.strip()
