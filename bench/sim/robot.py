@@ -33,6 +33,10 @@ WINCH_POSITION_GAIN_PER_S = 10.0
 reaches a length goal with a 0.1 s lag once the speed limit lets go."""
 
 
+SETTLE_S = 4.0
+"""After the winches arrive, the frame's slowest bending wave and the payload's swing have died down by then."""
+
+
 @dataclass(frozen=True, slots=True)
 class PlantReadings:
     """The physical quantities behind every sensor of the robot, at :attr:`t_s` of simulated time."""
@@ -150,15 +154,19 @@ class SimRobot:
     def winch_goal_m(self, index: int) -> float:
         return self._winch_goal_m[index]
 
-    def settle_winches(self, lengths_m: tuple[float, float], seconds: float = 8.0) -> None:
+    def settle_winches(self, lengths_m: tuple[float, float], seconds: float | None = None) -> None:
         """Reel both winches to ``lengths_m`` at full speed and let the frame settle, wheels still: a start pose.
 
-        The actuator's length range is honoured, so an out-of-range request ends at the range's edge. Already
-        there (the circle keyframe), nothing is simulated.
+        ``seconds`` defaults to the reel time at full speed plus :data:`SETTLE_S`. The actuator's length range is
+        honoured, so an out-of-range request ends at the range's edge. Already there (the circle keyframe),
+        nothing is simulated.
         """
         now = self.readings().winch_length_m
-        if all(abs(a - b) < 1e-6 for a, b in zip(now, lengths_m, strict=True)):
+        travel_m = max(abs(a - b) for a, b in zip(now, lengths_m, strict=True))
+        if travel_m < 1e-6:
             return
+        if seconds is None:
+            seconds = travel_m / self.params.winch_max_speed_m_s + SETTLE_S
         for k, length in enumerate(lengths_m):
             self.set_winch(k, length)
         for k in range(len(WHEELS)):
