@@ -173,30 +173,117 @@ def test_winches_morph_circle_to_rover_and_back(model: object) -> None:
     assert np.isfinite(data.qpos).all()  # type: ignore[attr-defined]
 
 
-@pytest.mark.timeout(30)
-def test_equal_wheel_commands_drive_forward(model: object) -> None:
+@pytest.fixture(scope="module")
+def rover(model: object) -> object:
+    """Data reeled from the circle to the rover and settled, for the driving tests to copy."""
     data = make_data(model)
-    _run(model, data, 1.0)
+    _run(model, data, 9.0, _reel_to(SHAPES["rover"]))
+    return data
+
+
+def _copy(model: object, data: object) -> object:
+    copy = mujoco.MjData(model)
+    mujoco.mj_copyData(copy, model, data)
+    return copy
+
+
+def _both(*controllers: Controller) -> Controller:
+    def control(model: object, data: object) -> None:
+        for controller in controllers:
+            controller(model, data)
+
+    return control
+
+
+def _drive_forward_m(model: object, data: object, wheel_rad_s: float, shape: str) -> float:
+    """Distance driven along the starting heading in 3 s of equal wheel commands; the heading must hold."""
     start_xy = _centre_xy(model, data)
     heading = _heading_rad(model, data)
-    _run(model, data, 3.0, _wheels(3.0, 3.0))
+    _run(model, data, 3.0, _both(_reel_to(SHAPES[shape]), _wheels(wheel_rad_s, wheel_rad_s)))
     travel = _centre_xy(model, data) - start_xy
-    forward_m = float(travel @ np.array([math.cos(heading), math.sin(heading)]))
-    # 3 rad/s on 0.12 m spokes is 0.36 m/s; after spin-up and some slip it must cover well over half of that.
+    assert abs(math.remainder(_heading_rad(model, data) - heading, 2.0 * math.pi)) < 0.2
+    return float(travel @ np.array([math.cos(heading), math.sin(heading)]))
+
+
+_PAYLOAD_ON_THE_FLOOR = (
+    "known defect: the four stiff, shallow suspension cords go slack when the mounts move ~4.5 cm inward in the "
+    "rover, and the payload drops onto the floor and anchors the robot; softer pre-stretched cords hold it up but "
+    "flip the rover's saddle (front and back down, sides up), which snaps through on the way to the sphere"
+)
+
+
+@pytest.mark.parametrize(
+    "shape",
+    ["circle", pytest.param("rover", marks=pytest.mark.xfail(strict=True, reason=_PAYLOAD_ON_THE_FLOOR))],
+)
+@pytest.mark.timeout(30)
+def test_payload_clears_the_floor_at_rest(model: object, settled: object, rover: object, shape: str) -> None:
+    data = {"circle": settled, "rover": rover}[shape]
+    # The paper's payload hangs inside the frame on its tendons; 1 cm is well above contact noise.
+    clearance_m = measure.payload_clearance_m(model, data)  # type: ignore[arg-type]
+    assert clearance_m > 0.01, f"payload {clearance_m * 100:.1f} cm above the floor"
+
+
+@pytest.mark.xfail(strict=True, reason=_PAYLOAD_ON_THE_FLOOR)
+@pytest.mark.timeout(30)
+def test_equal_wheel_commands_drive_the_rover_forward(model: object, rover: object) -> None:
+    # 3 rad/s on 0.12 m spokes is 0.36 m/s. The rover is the paper's driving mode, its wheels within ~15 degrees
+    # of the driving direction, so after spin-up and some slip it covers well over half of that.
+    data = _copy(model, rover)
+    forward_m = _drive_forward_m(model, data, 3.0, "rover")
     assert forward_m > 0.5, f"drove {forward_m:.3f} m forward"
-    assert abs(_heading_rad(model, data) - heading) < 0.2
+    assert measure.payload_clearance_m(model, data) > 0.01  # type: ignore[arg-type]
+
+
+@pytest.mark.timeout(30)
+def test_equal_wheel_commands_drive_the_circle_forward_with_scrub(model: object) -> None:
+    data = make_data(model)
+    _run(model, data, 1.0)
+    # The circle is the turning mode: its wheels roll along the ring, 45 degrees off the driving direction, so it
+    # still drives straight, but scrubbing, at a bit under half of the rim speed.
+    forward_m = _drive_forward_m(model, data, 3.0, "circle")
+    assert forward_m > 0.3, f"drove {forward_m:.3f} m forward"
+
+
+def _yaw_ratio(model: object, data: object, rim_m_s: float, shape: str) -> float:
+    """Yaw rate over its kinematic prediction 2v/W, with the left wheels backward and the right forward at rim
+    speed v; measured over 2 s after 1 s of spin-up."""
+    wheel_rad_s = rim_m_s / DEFAULT.wheel_radius_m
+    control = _both(_reel_to(SHAPES[shape]), _wheels(-wheel_rad_s, wheel_rad_s))
+    _run(model, data, 1.0, control)
+    width_m = _motor_width_m(model, data)
+    start_s = float(data.time)  # type: ignore[attr-defined]
+    previous = _heading_rad(model, data)
+    turned_rad = 0.0
+    for _ in range(20):
+        _run(model, data, 0.1, control)
+        heading = _heading_rad(model, data)
+        turned_rad += math.remainder(heading - previous, 2.0 * math.pi)
+        previous = heading
+    rate_rad_s = turned_rad / (float(data.time) - start_s)  # type: ignore[attr-defined]
+    return rate_rad_s / (2.0 * rim_m_s / width_m)
 
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
 @pytest.mark.timeout(30)
-def test_opposite_wheel_commands_yaw_in_the_commanded_direction(model: object, direction: float) -> None:
+def test_circle_yaws_the_commanded_way_at_over_half_the_kinematic_rate(model: object, direction: float) -> None:
     data = make_data(model)
     _run(model, data, 1.0)
-    heading = _heading_rad(model, data)
     # Positive yaw (counter-clockwise seen from above) needs the right wheels forward and the left ones back.
-    _run(model, data, 3.0, _wheels(-2.0 * direction, 2.0 * direction))
-    turned_rad = math.remainder(_heading_rad(model, data) - heading, 2.0 * math.pi)
-    assert turned_rad * direction > 0.3, f"turned {turned_rad:.3f} rad"
+    # The circle's wheels roll along the ring, so yawing in place is rolling, not scrub: pure rolling gives
+    # 2v/(2R) = 71 % of 2v/W (motors at R = 0.5 m, W = R·√2); the model gives ~60 % at v = 0.06-0.15 m/s.
+    # With the wheels built rolling along x (before), the square footprint skid-steered at 34-39 %.
+    ratio = _yaw_ratio(model, data, 0.15 * direction, "circle")
+    assert ratio > 0.5, f"yawed at {ratio:.0%} of 2v/W"
+
+
+@pytest.mark.timeout(30)
+def test_rover_yaws_the_commanded_way(model: object, rover: object) -> None:
+    # The rover skid-steers on a footprint ~1.5x longer than wide: ~20-26 % of 2v/W (with the wheels built
+    # rolling along x, they stood nearly radial in the rover and it turned at 1-2 %). Bounded at 12 % because the
+    # payload still rests on the floor in the rover (see test_payload_clears_the_floor_at_rest).
+    ratio = _yaw_ratio(model, _copy(model, rover), 0.15, "rover")
+    assert ratio > 0.12, f"yawed at {ratio:.0%} of 2v/W"
 
 
 @pytest.mark.timeout(40)

@@ -57,6 +57,12 @@ class GoatParams:
     # --- Wheels and their motors ------------------------------------------------------------------------------
     # [paper] four wheels equidistant around the ring: front-left, rear-left, rear-right, front-right, i.e. at
     # 45, 135, 225 and 315 degrees from the robot's forward axis.
+    # [paper] circle, rover and sphere are "the main operating modes ... namely turning, driving, and rolling", and
+    # morphing "modulates its forward mobility and turning ability". [model] So each motor is clamped across the
+    # rods with its axle along the ring's radius: in the circle the wheels roll along the ring and yaw in place
+    # is rolling (~60 % of 2v/W here, 71 % for ideal rolling; axles built along y gave 34-39 %); pinching the
+    # ring into the rover turns them to within ~15 degrees of the driving direction (axles along y stood them
+    # nearly radial there, and the rover turned at 1-2 %).
     wheel_azimuths_deg: tuple[float, float, float, float] = (45.0, 135.0, 225.0, 315.0)
     # [model] rimless spoked wheel; the spoke-tip radius is not published. 0.12 m puts the ring 12 cm off the
     # ground, which leaves the hanging payload room to sag below the ring without touching down.
@@ -79,7 +85,9 @@ class GoatParams:
     motor_no_load_speed_rpm: float = 46.0
     # [model] proportional gain of the velocity servo. Torque saturates at the stall torque, so the gain only sets
     # how stiffly the wheel tracks below saturation; the motor's own velocity-loop dynamics are the sensors item's.
-    wheel_velocity_gain_n_m_s_rad: float = 2.0
+    # The XM430's loop is PI, so it holds its goal under a steady load; this P-only servo lags by load / gain, and
+    # 5 keeps that within 0.02 m/s at the rim while the circle drives forward scrubbing (2 lagged by 11 %).
+    wheel_velocity_gain_n_m_s_rad: float = 5.0
     # [model] the XM430's own velocity loop, seen from the bus, as a first-order lag on the goal velocity: the
     # e-Manual gives no bandwidth; a PI loop at the firmware's default gains settles a step in roughly 0.1 s, i.e.
     # three time constants of 30 ms. It also keeps a step in the goal from reaching the wheel as a torque step.
@@ -100,7 +108,10 @@ class GoatParams:
     # tension-only springs (a deadband up to their free length); this stiffness is that of a braided cord plus
     # its knots, and is stiff enough that the payload's sag grows only a centimetre or two under its weight.
     cord_stiffness_n_m: float = 3000.0
-    cord_damping_n_s_m: float = 10.0
+    # [model] the cords' damping mostly acts along them, i.e. little on the payload's vertical bounce (~3 Hz on
+    # these shallow cords): 40 settles it within ~2 s at rest; 10 left the IMU's vertical reading swinging by
+    # ±0.3 m/s² after 3 s once the wheels rolled along the ring, which holds the ring's breathing mode by friction.
+    cord_damping_n_s_m: float = 40.0
 
     # --- Winches ----------------------------------------------------------------------------------------------
     # [paper] two winches on the payload reel tendons in and out; [XM430] they are the bus's two further XM430s.
