@@ -33,9 +33,11 @@ _WINCH_AZIMUTH_DEG = {"left": 90.0, "right": 270.0}
 # motors"; one marker each cannot sit on two motors, so they go on the front pair, whose connecting line is the
 # robot's y axis in every symmetric shape.
 _KEY_POINTS_AT_MOTORS = {"left": "fl", "right": "fr"}
-# Six frame points per rod, interleaved between the rods so that together they sample the ring every 30 degrees.
+# Six frame points per rod (policy/features.py FRAME_POINTS). Rod A's sit on the four wheel clamps and the two
+# sides, so that the width W of paper eq. 5 is the distance between its left and right clamp points; rod B's
+# sample the ring every 60 degrees from the front, between them.
 _ROD_MARKER_AZIMUTHS_DEG = {
-    "a": (30.0, 90.0, 150.0, 210.0, 270.0, 330.0),
+    "a": (45.0, 90.0, 135.0, 225.0, 270.0, 315.0),
     "b": (0.0, 60.0, 120.0, 180.0, 240.0, 300.0),
 }
 
