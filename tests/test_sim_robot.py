@@ -170,3 +170,18 @@ def test_imu_noise_and_bias_have_the_stated_size() -> None:
     assert np.array([s.rate_of_turn_rad_s for s in burst]).std() == pytest.approx(10 * noise.gyro_noise_rad_s, rel=0.1)
     single = as_float32(samples[0])
     assert single.specific_force_m_s2[0] == float(np.float32(samples[0].specific_force_m_s2[0]))
+
+
+def test_markers_are_the_estimators_contract() -> None:
+    from policy import features
+
+    assert NAMES.frame_markers == features.FRAME_POINTS
+    assert NAMES.key_markers == features.KEY_POINTS
+    robot = SimRobot()
+    points = robot.marker_positions_m()
+    motors = robot.data.site_xpos[
+        [mujoco.mj_name2id(robot.model, mujoco.mjtObj.mjOBJ_SITE, n) for n in NAMES.motor_sites]
+    ]
+    # The width points sit on the clamps: over the motors (fl, rl | rr, fr), a rod's half-gap above them.
+    on_motors = [*features.WIDTH_LEFT_POINTS, *features.WIDTH_RIGHT_POINTS]
+    assert np.linalg.norm(points[on_motors, :2] - motors[[0, 1, 2, 3], :2], axis=1).max() < 0.02

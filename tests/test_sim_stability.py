@@ -13,7 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from bench.model.mjcf import NAMES
+from bench.model.mjcf import NAMES, ROD_MARKER_AZIMUTHS_DEG
+from bench.model.params import DEFAULT
 from bench.sim import scenario as scenarios
 from bench.sim.play import play_open_loop
 from bench.sim.robot import SimRobot
@@ -22,10 +23,11 @@ STABILITY_S = float(os.environ.get("GOATD_STABILITY_S", "600"))
 MAX_MARKER_SPEED_M_S = 5.0
 """Far above anything the robot does (0.4 m/s driving; a rolling sphere on 10° reaches ~2 m/s); an unstable
 step shows up as tens of m/s."""
-MAX_NEIGHBOUR_GAP_M = 0.6
-"""Neighbouring markers on one rod are 60° of the ring apart: 0.52 m of rod, so never more than 0.52 m apart in
-any shape while the rod is whole (0.50 m in the circle); only a torn weld or a stretched chain spreads them."""
+ROD_SLACK = 1.1
+"""Two markers on one rod are never further apart than the length of rod between them while it is whole (in any
+shape); a torn weld or a stretched chain spreads them further. 10 % for the welds' softness."""
 
+RING_RADIUS_M = DEFAULT.ring_radius_m
 pytestmark = [pytest.mark.long, pytest.mark.timeout(max(120.0, STABILITY_S * 0.7))]
 
 
@@ -46,10 +48,11 @@ class Watch:
             # Averaged over the check interval, so a high instantaneous speed needs sustained motion to fail.
             assert speed < MAX_MARKER_SPEED_M_S, f"markers moving at {speed:.1f} m/s at {run_time_s:.0f} s"
         self.previous = markers
-        for rod in ("a", "b"):
+        for rod, azimuths in ROD_MARKER_AZIMUTHS_DEG.items():
             ring = markers[[NAMES.markers.index(f"marker_rod_{rod}_{i}") for i in range(6)]]
             gaps = np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1)
-            assert gaps.max() < MAX_NEIGHBOUR_GAP_M, f"rod {rod} torn ({gaps.max():.2f} m gap) at {run_time_s:.0f} s"
+            rod_between_m = np.radians(np.diff(azimuths, prepend=azimuths[-1] - 360.0)) * RING_RADIUS_M
+            assert np.all(gaps < ROD_SLACK * rod_between_m), f"rod {rod} torn ({gaps} m) at {run_time_s:.0f} s"
         centre = d.site_xpos[self.motors].mean(axis=0)
         assert np.linalg.norm(d.xpos[self.payload] - centre) < 0.6, f"payload left the frame at {run_time_s:.0f} s"
         slope = robot.params.ground_slope_rad

@@ -36,7 +36,7 @@ _KEY_POINTS_AT_MOTORS = {"left": "fl", "right": "fr"}
 # Six frame points per rod (policy/features.py FRAME_POINTS). Rod A's sit on the four wheel clamps and the two
 # sides, so that the width W of paper eq. 5 is the distance between its left and right clamp points; rod B's
 # sample the ring every 60 degrees from the front, between them.
-_ROD_MARKER_AZIMUTHS_DEG = {
+ROD_MARKER_AZIMUTHS_DEG = {
     "a": (45.0, 90.0, 135.0, 225.0, 270.0, 315.0),
     "b": (0.0, 60.0, 120.0, 180.0, 240.0, 300.0),
 }
@@ -268,7 +268,7 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
             node_site("b", azimuth, f"clamp_{wheel}_b", half_gap, world_aligned=True)
 
     # --- Markers --------------------------------------------------------------------------------------------------
-    for rod, azimuths in _ROD_MARKER_AZIMUTHS_DEG.items():
+    for rod, azimuths in ROD_MARKER_AZIMUTHS_DEG.items():
         for i, azimuth_deg in enumerate(azimuths):
             node_site(rod, math.radians(azimuth_deg), f"marker_rod_{rod}_{i}", 0.0, world_aligned=False)
     node_site("a", 0.0, "marker_front", 0.0, world_aligned=False)
