@@ -195,44 +195,64 @@ def _both(*controllers: Controller) -> Controller:
     return control
 
 
-def _drive_forward_m(model: object, data: object, wheel_rad_s: float, shape: str) -> float:
-    """Distance driven along the starting heading in 3 s of equal wheel commands; the heading must hold."""
+def _drive_forward_m(model: object, data: object, rim_m_s: float, shape: str, seconds: float) -> tuple[float, float]:
+    """Distance driven along the starting heading with equal wheel commands at this rim speed, and the payload's
+    lowest clearance on the way; the heading must hold."""
     start_xy = _centre_xy(model, data)
     heading = _heading_rad(model, data)
-    _run(model, data, 3.0, _both(_reel_to(SHAPES[shape]), _wheels(wheel_rad_s, wheel_rad_s)))
+    wheel_rad_s = rim_m_s / DEFAULT.wheel_radius_m
+    control = _both(_reel_to(SHAPES[shape]), _wheels(wheel_rad_s, wheel_rad_s))
+    lowest_m = math.inf
+    for _ in range(round(seconds / 0.1)):
+        _run(model, data, 0.1, control)
+        lowest_m = min(lowest_m, measure.payload_clearance_m(model, data))  # type: ignore[arg-type]
     travel = _centre_xy(model, data) - start_xy
     assert abs(math.remainder(_heading_rad(model, data) - heading, 2.0 * math.pi)) < 0.2
-    return float(travel @ np.array([math.cos(heading), math.sin(heading)]))
+    return float(travel @ np.array([math.cos(heading), math.sin(heading)])), lowest_m
 
 
-_PAYLOAD_ON_THE_FLOOR = (
-    "known defect: the four stiff, shallow suspension cords go slack when the mounts move ~4.5 cm inward in the "
-    "rover, and the payload drops onto the floor and anchors the robot; softer pre-stretched cords hold it up but "
-    "flip the rover's saddle (front and back down, sides up), which snaps through on the way to the sphere"
+@pytest.fixture(scope="module")
+def intermediate(model: object, rover: object) -> object:
+    """Data reeled on from the rover to the intermediate shape and settled."""
+    data = _copy(model, rover)
+    _run(model, data, 8.0, _reel_to(SHAPES["intermediate"]))
+    return data
+
+
+_INTERMEDIATE_ON_THE_FLOOR = (
+    "known defect: reeled on past the rover, the saddle deepens until the ring's side nodes, and with them the "
+    "winch fairleads and the payload, reach the floor (front and back lobes ~0.44 m up, mounts at 0.18 m)"
 )
 
 
 @pytest.mark.parametrize(
     "shape",
-    ["circle", pytest.param("rover", marks=pytest.mark.xfail(strict=True, reason=_PAYLOAD_ON_THE_FLOOR))],
+    [
+        "circle",
+        "rover",
+        pytest.param("intermediate", marks=pytest.mark.xfail(strict=True, reason=_INTERMEDIATE_ON_THE_FLOOR)),
+    ],
 )
 @pytest.mark.timeout(30)
-def test_payload_clears_the_floor_at_rest(model: object, settled: object, rover: object, shape: str) -> None:
-    data = {"circle": settled, "rover": rover}[shape]
-    # The paper's payload hangs inside the frame on its tendons; 1 cm is well above contact noise.
+def test_payload_clears_the_floor_at_rest(
+    model: object, settled: object, rover: object, intermediate: object, shape: str
+) -> None:
+    data = {"circle": settled, "rover": rover, "intermediate": intermediate}[shape]
+    # The paper's payload hangs inside the frame on its tendons; 1 cm is well above contact noise. (The sphere
+    # may touch: it rolls, and the paper's sphere carries its payload at the bottom of the ball.)
     clearance_m = measure.payload_clearance_m(model, data)  # type: ignore[arg-type]
     assert clearance_m > 0.01, f"payload {clearance_m * 100:.1f} cm above the floor"
 
 
-@pytest.mark.xfail(strict=True, reason=_PAYLOAD_ON_THE_FLOOR)
 @pytest.mark.timeout(30)
 def test_equal_wheel_commands_drive_the_rover_forward(model: object, rover: object) -> None:
-    # 3 rad/s on 0.12 m spokes is 0.36 m/s. The rover is the paper's driving mode, its wheels within ~15 degrees
-    # of the driving direction, so after spin-up and some slip it covers well over half of that.
+    # 0.3 m/s at the rim for 4 s. The rover is the paper's driving mode, its wheels within ~15 degrees of the
+    # driving direction, so after spin-up and some slip it covers well over half of the 1.2 m (the model: ~1 m),
+    # and the payload stays off the floor while it bounces on its cords (the model: > 4 cm).
     data = _copy(model, rover)
-    forward_m = _drive_forward_m(model, data, 3.0, "rover")
-    assert forward_m > 0.5, f"drove {forward_m:.3f} m forward"
-    assert measure.payload_clearance_m(model, data) > 0.01  # type: ignore[arg-type]
+    forward_m, lowest_m = _drive_forward_m(model, data, 0.3, "rover", 4.0)
+    assert forward_m > 0.6, f"drove {forward_m:.3f} m forward"
+    assert lowest_m > 0.01, f"payload down to {lowest_m * 100:.1f} cm above the floor while driving"
 
 
 @pytest.mark.timeout(30)
@@ -240,9 +260,10 @@ def test_equal_wheel_commands_drive_the_circle_forward_with_scrub(model: object)
     data = make_data(model)
     _run(model, data, 1.0)
     # The circle is the turning mode: its wheels roll along the ring, 45 degrees off the driving direction, so it
-    # still drives straight, but scrubbing, at a bit under half of the rim speed.
-    forward_m = _drive_forward_m(model, data, 3.0, "circle")
+    # still drives straight, but scrubbing, at a bit under half of the rim speed (0.36 m/s for 3 s here).
+    forward_m, lowest_m = _drive_forward_m(model, data, 0.36, "circle", 3.0)
     assert forward_m > 0.3, f"drove {forward_m:.3f} m forward"
+    assert lowest_m > 0.01, f"payload down to {lowest_m * 100:.1f} cm above the floor while driving"
 
 
 def _yaw_ratio(model: object, data: object, rim_m_s: float, shape: str) -> float:
@@ -279,11 +300,11 @@ def test_circle_yaws_the_commanded_way_at_over_half_the_kinematic_rate(model: ob
 
 @pytest.mark.timeout(30)
 def test_rover_yaws_the_commanded_way(model: object, rover: object) -> None:
-    # The rover skid-steers on a footprint ~1.5x longer than wide: ~20-26 % of 2v/W (with the wheels built
-    # rolling along x, they stood nearly radial in the rover and it turned at 1-2 %). Bounded at 12 % because the
-    # payload still rests on the floor in the rover (see test_payload_clears_the_floor_at_rest).
+    # The rover skid-steers on a footprint ~1.5x longer than wide: ~33-38 % of 2v/W at v = 0.06-0.15 m/s, with the
+    # payload off the floor (20-29 % while it still dragged on the floor; with the wheels built rolling along x,
+    # they stood nearly radial in the rover and it turned at 1-2 %).
     ratio = _yaw_ratio(model, _copy(model, rover), 0.15, "rover")
-    assert ratio > 0.12, f"yawed at {ratio:.0%} of 2v/W"
+    assert ratio > 0.25, f"yawed at {ratio:.0%} of 2v/W"
 
 
 @pytest.mark.timeout(40)

@@ -8,11 +8,12 @@ Layout (world frame: x forward, y left, z up; the ring's centre above the origin
   clamp in its own direction. Each loop is closed by a weld at the front-left mount, and the two rods are
   welded to each other at the other three wheel mounts: the clamps that hold both rods and a motor.
 * Four wheel mounts (XM430 housings) hang between the rods at the clamps, each with a rimless wheel on a hinge.
-* The payload is a free body hanging from four tension-only cords to the mounts. Two winch cables each run from
-  their side's front mount through an eyelet on rod A's side node, round a spool in the payload, through an
-  eyelet on rod B's side node to the rear mount. Reeling in first pulls the ring's sides towards the payload
-  (circle to rover), then, with the sides docked on the payload, each side's mounts towards each other, which
-  folds the front and back of the ring up into the sphere (see params.py and shapes.py).
+* The payload is a free body hanging from four tension-only shock cords to posts on the mounts. Two winch cables
+  each run from their side's front mount through an eyelet on rod A's side node, through a fairlead low on the
+  payload's side to its spool, back out to an eyelet on rod B's side node and to the rear mount. Reeling in
+  first pulls the ring's sides towards the payload (circle to rover), then, with the sides docked on the payload,
+  each side's mounts towards each other, which folds the front and back of the ring up into the sphere (see
+  params.py and shapes.py).
 
 Body, joint, site, tendon and actuator names are the interface to the sensors and the bridge; see NAMES below.
 """
@@ -244,6 +245,8 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
             **_ROBOT_BITS,
         )
         _sub(mount, "site", name=f"motor_{wheel}", pos="0 0 0", size="0.01")
+        # The payload cord's upper end, on a post on the motor bracket (see cord_anchor_height_m).
+        _sub(mount, "site", name=f"cord_anchor_{wheel}", pos=_fmt(0, 0, p.cord_anchor_height_m), size="0.006")
         wheel_body = _sub(mount, "body", name=f"wheel_{wheel}", pos=_fmt(0, side * p.wheel_outboard_offset_m, 0))
         _sub(wheel_body, "joint", name=f"wheel_{wheel}", type="hinge", axis="0 1 0")
         for j in range(p.wheel_spoke_count):
@@ -302,9 +305,14 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
     _sub(payload, "site", name=NAMES.imu_site, pos="0 0 0", size="0.01")
     corners = {"fl": (1, 1), "rl": (-1, 1), "rr": (-1, -1), "fr": (1, -1)}
     for wheel, (cx, cy) in corners.items():
-        _sub(payload, "site", name=f"cord_{wheel}", pos=_fmt(cx * sx / 2.0, cy * sy / 2.0, -sz / 2.0))
+        _sub(payload, "site", name=f"cord_{wheel}", pos=_fmt(cx * sx / 2.0, cy * sy / 2.0, p.cord_attach_height_m))
     for winch, cy in (("left", 1), ("right", -1)):
-        _sub(payload, "site", name=f"spool_{winch}", pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), 0))
+        _sub(
+            payload,
+            "site",
+            name=f"spool_{winch}",
+            pos=_fmt(0, cy * (sy / 2.0 - p.winch_fairlead_inset_m), p.winch_fairlead_height_m),
+        )
 
     # --- Equality constraints: loop closures and clamps -----------------------------------------------------------
     equality = _sub(root, "equality")
@@ -328,7 +336,7 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
             width="0.002",
         )
         _sub(cord, "site", site=f"cord_{wheel}")
-        _sub(cord, "site", site=f"motor_{wheel}")
+        _sub(cord, "site", site=f"cord_anchor_{wheel}")
     for winch in WINCHES:
         front, rear = _WINCH_MOUNTS[winch]
         cable = _sub(tendon, "spatial", name=f"winch_{winch}", width="0.002", rgba="0.9 0.9 0.9 1")
@@ -392,9 +400,10 @@ def build_mjcf(p: GoatParams = DEFAULT) -> str:
 
 
 def _cord_free_lengths(p: GoatParams) -> dict[str, float]:
-    """Each cord's free length, from the payload's bottom corner to its wheel mount's centre."""
-    sx, sy, sz = p.payload_size_m
-    payload_bottom_z = p.wheel_radius_m - p.payload_sag_m - sz / 2.0
+    """Each cord's free length, from the payload's bottom corner to the top of its wheel mount's post."""
+    sx, sy, _ = p.payload_size_m
+    payload_bottom_z = p.wheel_radius_m - p.payload_sag_m + p.cord_attach_height_m
+    anchor_z = p.wheel_radius_m + p.cord_anchor_height_m
     corners = {"fl": (1, 1), "rl": (-1, 1), "rr": (-1, -1), "fr": (1, -1)}
     lengths = {}
     for wheel, azimuth_deg in zip(WHEELS, p.wheel_azimuths_deg, strict=True):
@@ -402,10 +411,10 @@ def _cord_free_lengths(p: GoatParams) -> dict[str, float]:
         # The mount sits on a node, i.e. on the ring's circle.
         mx, my = p.ring_radius_m * math.cos(azimuth), p.ring_radius_m * math.sin(azimuth)
         cx, cy = corners[wheel][0] * sx / 2.0, corners[wheel][1] * sy / 2.0
-        built_m = math.dist((mx, my, p.wheel_radius_m), (cx, cy, payload_bottom_z))
+        built_m = math.dist((mx, my, anchor_z), (cx, cy, payload_bottom_z))
         # Shortened by the stretch that carries a quarter of the payload's weight, so the payload hangs at its
         # built pose instead of dropping onto the floor through the shallow cords' small vertical stiffness.
-        sin_rise = (p.wheel_radius_m - payload_bottom_z) / built_m
+        sin_rise = (anchor_z - payload_bottom_z) / built_m
         tension_n = p.payload_mass_kg * p.gravity_m_s2 / (4.0 * sin_rise)
         lengths[wheel] = built_m - tension_n / p.cord_stiffness_n_m
     return lengths
@@ -420,7 +429,11 @@ def winch_circle_length_m(p: GoatParams = DEFAULT) -> float:
     r = p.ring_radius_m
     half_gap = p.rod_stack_gap_m / 2.0
     axle_z = p.wheel_radius_m
-    spool = (0.0, p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m, axle_z - p.payload_sag_m)
+    spool = (
+        0.0,
+        p.payload_size_m[1] / 2.0 - p.winch_fairlead_inset_m,
+        axle_z - p.payload_sag_m + p.winch_fairlead_height_m,
+    )
     length_m = 0.0
     for mount_deg, rod_z in ((45.0, axle_z + half_gap), (135.0, axle_z - half_gap)):
         mount = (r * math.cos(math.radians(mount_deg)), r * math.sin(math.radians(mount_deg)), axle_z)

@@ -64,9 +64,12 @@ class GoatParams:
     # ring into the rover turns them to within ~15 degrees of the driving direction (axles along y stood them
     # nearly radial there, and the rover turned at 1-2 %).
     wheel_azimuths_deg: tuple[float, float, float, float] = (45.0, 135.0, 225.0, 315.0)
-    # [model] rimless spoked wheel; the spoke-tip radius is not published. 0.12 m puts the ring 12 cm off the
-    # ground, which leaves the hanging payload room to sag below the ring without touching down.
-    wheel_radius_m: float = 0.12
+    # [model] rimless spoked wheel; the spoke-tip radius is not published. 0.18 m puts the wheel mounts 18 cm off
+    # the ground. The ride height is what the payload hangs in: pinching the ring into the rover's saddle drops its
+    # side nodes (the winch eyelets, which the payload's fairleads follow) ~12 cm below the mounts, and at 0.12 m
+    # that left the payload on the floor, anchoring the rover; 0.15 m left it ~2 cm, 0.18 m leaves ~4 cm.
+    # 46 rpm on 0.18 m is 0.87 m/s at the rim, above the paper's driving speeds.
+    wheel_radius_m: float = 0.18
     # [model] spokes of a rimless wheel; 8 keeps the ride height ripple (r(1 - cos(pi/8)) ~ 8 mm) small.
     wheel_spoke_count: int = 8
     wheel_spoke_diameter_m: float = 0.012
@@ -101,17 +104,28 @@ class GoatParams:
     # [model] where the payload's centre is placed at build time, below the plane of the wheel axles; the cords'
     # free length is taken from this pose, so the payload settles a little lower under its weight.
     payload_sag_m: float = 0.04
-    # [model] the payload hangs from four cords, one from each bottom corner up to a wheel mount (a symmetric
-    # four-point load, which a ring carries almost without changing shape; from the bottom so that the cords rise
-    # steeply enough to carry the weight without a large inward pull), and is pulled sideways only by the two
-    # winch cables. The cords are
-    # tension-only springs (a deadband up to their free length); this stiffness is that of a braided cord plus
-    # its knots, and is stiff enough that the payload's sag grows only a centimetre or two under its weight.
-    cord_stiffness_n_m: float = 3000.0
-    # [model] the cords' damping mostly acts along them, i.e. little on the payload's vertical bounce (~3 Hz on
-    # these shallow cords): 40 settles it within ~2 s at rest; 10 left the IMU's vertical reading swinging by
-    # ±0.3 m/s² after 3 s once the wheels rolled along the ring, which holds the ring's breathing mode by friction.
+    # [model] the payload hangs from four cords, one from each bottom corner up to a post on a wheel mount (the
+    # motor bracket; a symmetric four-point load, which a ring carries almost without changing shape), and is
+    # pulled sideways only by the two winch cables. Each cord is an elastic shock cord, tension-only (a deadband
+    # up to its free length), pre-stretched at build time by the stretch that carries a quarter of the payload's
+    # weight (~8 cm at these values). Soft is the point: pinching the ring into the rover moves the mounts ~4 cm
+    # inward, which slackened the earlier stiff braided cords (3 kN/m) and dropped the payload 12 cm onto the
+    # floor; a soft pre-stretched cord loses only part of its tension there. Not softer: at 100 N/m the cords
+    # keep the payload high enough to pull the rover's sides up through the winch cables, which flattens the
+    # saddle or snaps it into its mirror image (front and back down), and the shape creeps for seconds.
+    cord_stiffness_n_m: float = 150.0
+    # [model] the cords' damping mostly acts along them: 40 settles the payload's vertical bounce within ~2 s at
+    # rest; 10 left the IMU's vertical reading swinging by ±0.3 m/s² after 3 s once the wheels rolled along the
+    # ring, which holds the ring's breathing mode by friction.
     cord_damping_n_s_m: float = 40.0
+    # [model] height of each cord's upper end above its motor's centre: a post on the motor bracket. A steeper
+    # cord needs less tension to carry its share of the weight, so it pulls the mounts inward less (the circle
+    # stays within 1-2 cm of 1 m across; cords to the motors themselves, ~12 degrees steep, squeezed it to
+    # 0.94 m), and a given inward move of the mount lowers the payload less.
+    cord_anchor_height_m: float = 0.10
+    # [model] where the cords attach on the payload, relative to its centre: its bottom corners, the lowest point
+    # of the housing, so that the cords are as steep as the housing allows.
+    cord_attach_height_m: float = -0.035
 
     # --- Winches ----------------------------------------------------------------------------------------------
     # [paper] two winches on the payload reel tendons in and out; [XM430] they are the bus's two further XM430s.
@@ -138,6 +152,12 @@ class GoatParams:
     # length when the side node docks: a leg of length l under tension T has a sideways stiffness T/l, and with l
     # near zero that stiffness (explicit in the integrator) made the docked rods buzz at ~130 Hz and drift.
     winch_fairlead_inset_m: float = 0.04
+    # [model] the fairleads' height relative to the payload's centre: low on the side face, 5 mm above the floor
+    # of the housing. In the rover the winch cables pull the ring's side nodes towards the fairleads; with the
+    # fairleads below the mounts they pull the sides down, which picks the saddle with the front and back up
+    # (the one that folds on into the sphere), and the payload hangs with the fairleads level with the side
+    # nodes, i.e. as high as the saddle allows.
+    winch_fairlead_height_m: float = -0.03
     # [model] the shortest length the winch may reel to: just past the sphere (see shapes.py), where the cable
     # pulls ~180 N, under the 205 N stall force; shorter only stalls the winch against the folded rods.
     winch_min_length_m: float = 0.50
