@@ -15,7 +15,7 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
   wheels:                      # four wheel motors, velocity mode
-    radius_m: 0.12             # m; spoke-tip radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
+    radius_m: 0.18             # m; spoke-tip radius (0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm)
     velocity_limit_rad_s: 4.79 # rad/s; Velocity Limit written at bring-up (4.79 rad/s = 200 x 0.229 rpm)
     front_left:  {id: 11, sign: -1}   # Dynamixel ID; sign +1/-1 turns the motor's positive direction into forward
     rear_left:   {id: 12, sign: -1}   # left wheels turn the other way to drive forward

@@ -38,7 +38,7 @@ class WinchMotorSettings:
 @dataclass(frozen=True, slots=True)
 class WheelsSettings:
     radius_m: float = setting(
-        0.12,
+        0.18,
         unit="m",
         doc="wheel radius; 0.4 m/s top speed needs >= 0.083 m at the motor's 46 rpm",
         gt=0.0,
