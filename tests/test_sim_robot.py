@@ -78,6 +78,9 @@ def test_winch_goal_in_motor_angle_reels_the_cable_to_that_length(robot: SimRobo
 
 
 def test_wheel_goals_follow_each_motors_sign_and_the_driver_reads_rim_speed(robot: SimRobot) -> None:
+    # In the rover, the driving shape: its wheels point ahead, so they roll without scrubbing.
+    rover_m = robot.params.winch_rover_length_m
+    robot.settle_winches((rover_m, rover_m))
     plant = SimMotorPlant(robot, SETTINGS)
     view = DriverView(plant.wheels, plant.winches)
     rim_m_s = 0.2
