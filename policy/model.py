@@ -28,8 +28,11 @@ paper's figure ("inputs are fully fed into the RNN"). The ungated ablation (``ga
 
 Training uses :meth:`BeliefEncoder.forward` on normalised sequences (B, T, 21) with the hidden state carried
 between windows; the daemon and the exported artefact use :meth:`BeliefEncoder.forward_step` on raw SI vectors.
-The step path is written with ``addmv`` for unbatched inputs: in a traced graph it is one operation where
-``linear`` on a vector is several, and the per-operation cost is what a 32-unit network's latency is made of.
+The step path is shaped for a traced, frozen graph, where a 32-unit network's latency is the count of operations
+rather than their arithmetic: vectors go through ``addmv`` (one operation; ``linear`` on a vector is several),
+layers that read the same vector are stacked into one matrix (the GRU's input and hidden products, the gate's and
+the estimate's layers), and the output de-normalisation is folded into the last layer. The stacking and folding
+are weight-only arithmetic, which ``torch.jit.freeze`` turns into constants when the artefact is loaded.
 """
 
 from __future__ import annotations
@@ -137,10 +140,16 @@ class Normaliser(nn.Module):
             self.std.copy_(torch.where(std_t.abs() < min_std, torch.ones_like(std_t), std_t.abs()))
 
     def normalise(self, x: Tensor) -> Tensor:
-        return (x - self.mean) / self.std
+        # x·(1/σ) − μ/σ rather than (x − μ)/σ: one operation on x once torch.jit.freeze folds the rest.
+        inverse = self.std.reciprocal()
+        return torch.addcmul(-self.mean * inverse, x, inverse)
 
     def denormalise(self, y: Tensor) -> Tensor:
         return torch.addcmul(self.mean, y, self.std)
+
+    def fold_after(self, weight: Tensor, bias: Tensor) -> tuple[Tensor, Tensor]:
+        """The affine map (weight, bias) followed by :meth:`denormalise`, as one affine map."""
+        return weight * self.std.unsqueeze(1), torch.addcmul(self.mean, bias, self.std)
 
 
 class RecurrentCore(nn.Module):
@@ -166,48 +175,68 @@ class RecurrentCore(nn.Module):
         states, h_last = cast(tuple[Tensor, Tensor], self.rnn(x, h0.unsqueeze(0)))
         return states, h_last.squeeze(0)
 
+    def step_weights(self) -> tuple[Tensor, Tensor]:
+        """The cell's layers as one affine map of [x, h].
+
+        GRU rows: r and z pre-activations (input and hidden parts summed), then W_in x + b_in, then
+        W_hn h + b_hn apart, since r multiplies only the latter. Tanh RNN: W_ih x + W_hh h + b. Weight-only
+        arithmetic, folded into constants when the traced step is frozen at load.
+        """
+        # nn.RNNBase registers its parameters by name at run time, hence the casts.
+        w_ih, w_hh = cast(Tensor, self.rnn.weight_ih_l0), cast(Tensor, self.rnn.weight_hh_l0)
+        b_ih, b_hh = cast(Tensor, self.rnn.bias_ih_l0), cast(Tensor, self.rnn.bias_hh_l0)
+        if self.kind == "rnn":
+            return torch.cat([w_ih, w_hh], dim=1), b_ih + b_hh
+        n_h, n_i = self.hidden, w_ih.shape[1]
+        gates = torch.cat([w_ih[: 2 * n_h], w_hh[: 2 * n_h]], dim=1)
+        input_n = torch.cat([w_ih[2 * n_h :], w_ih.new_zeros(n_h, n_h)], dim=1)
+        hidden_n = torch.cat([w_hh.new_zeros(n_h, n_i), w_hh[2 * n_h :]], dim=1)
+        weight = torch.cat([gates, input_n, hidden_n], dim=0)
+        bias = torch.cat([b_ih[: 2 * n_h] + b_hh[: 2 * n_h], b_ih[2 * n_h :], b_hh[2 * n_h :]])
+        return weight, bias
+
     def step(self, x: Tensor, h: Tensor) -> Tensor:
         """x (…, I), h (…, H) → h' (…, H)."""
-        # nn.RNNBase registers its parameters by name at run time, hence the casts.
-        rnn = self.rnn
-        gi = affine(x, cast(Tensor, rnn.weight_ih_l0), cast(Tensor, rnn.bias_ih_l0))
-        gh = affine(h, cast(Tensor, rnn.weight_hh_l0), cast(Tensor, rnn.bias_hh_l0))
+        weight, bias = self.step_weights()
+        g = affine(torch.cat([x, h], dim=-1), weight, bias)
         if self.kind == "rnn":
-            return torch.tanh(gi + gh)
-        i_r, i_z, i_n = gi.chunk(3, dim=-1)
-        h_r, h_z, h_n = gh.chunk(3, dim=-1)
-        r = torch.sigmoid(i_r + h_r)
-        z = torch.sigmoid(i_z + h_z)
-        n = torch.tanh(torch.addcmul(i_n, r, h_n))
-        return torch.lerp(n, h, z)
+            return torch.tanh(g)
+        r, z, i_n, h_n = g.chunk(4, dim=-1)
+        n = torch.tanh(torch.addcmul(i_n, torch.sigmoid(r), h_n))
+        return torch.lerp(n, h, torch.sigmoid(z))
 
 
 class UntrustedGate(nn.Module):
     """a = σ(W_a h + b_a), û = W_û h + b_û, ũ = a ⊙ ū + (1 − a) ⊙ û: trust the sensor where a → 1, the core's
-    estimate where a → 0. One linear layer holds both (rows: the gate logits, then the estimate)."""
+    estimate where a → 0. One linear layer holds both (rows: the gate logits, then the estimate); the encoder
+    stacks it with its other layer that reads h, so :meth:`correct` takes that layer's output."""
 
     def __init__(self, hidden: int, n_untrusted: int) -> None:
         super().__init__()
+        self.n_untrusted = n_untrusted
         self.linear = nn.Linear(hidden, 2 * n_untrusted)
 
-    def forward(self, h: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
-        """h (…, H), ū (…, n) → (ũ, a), both (…, n)."""
-        logits, estimate = affine(h, self.linear.weight, self.linear.bias).chunk(2, dim=-1)
+    def correct(self, logits: Tensor, estimate: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """Gate logits, û and ū, all (…, n) → (ũ, a)."""
         a = torch.sigmoid(logits)
         return torch.lerp(estimate, u, a), a
 
 
 class Decoder(nn.Module):
-    """ȳ = W_2 tanh(W_1 z + b_1) + b_2."""
+    """ȳ = W_2 tanh(W_1 z + b_1) + b_2; with ``outputs`` given, de-normalised y in the same last layer."""
 
     def __init__(self, latent: int, hidden: int, n_outputs: int) -> None:
         super().__init__()
         self.hidden = nn.Linear(latent, hidden)
         self.out = nn.Linear(hidden, n_outputs)
 
-    def forward(self, z: Tensor) -> Tensor:
+    def forward(self, z: Tensor, outputs: Normaliser | None = None) -> Tensor:
         inner = torch.tanh(affine(z, self.hidden.weight, self.hidden.bias))
-        return affine(inner, self.out.weight, self.out.bias)
+        weight: Tensor = self.out.weight
+        bias: Tensor = self.out.bias
+        if outputs is not None:
+            weight, bias = outputs.fold_after(weight, bias)
+        return affine(inner, weight, bias)
 
 
 class BeliefEncoder(nn.Module):
@@ -243,16 +272,23 @@ class BeliefEncoder(nn.Module):
         self.inputs.set_statistics(input_mean, input_std)
         self.outputs.set_statistics(output_mean, output_std)
 
-    def readout(self, h: Tensor, x_norm: Tensor) -> tuple[Tensor, Tensor | None]:
-        """Everything after the core: h (…, H) and the normalised inputs (…, 21) → (ȳ (…, 45), gate a or None)."""
+    def readout(self, h: Tensor, x_norm: Tensor, denormalise: bool = False) -> tuple[Tensor, Tensor | None]:
+        """Everything after the core: h (…, H) and the normalised inputs (…, 21) → (ȳ (…, 45), gate a or None);
+        y in SI units with ``denormalise``."""
         u = x_norm[..., UNTRUSTED]
         if self.gate is None:
+            e_pre = affine(h, self.estimate.weight, self.estimate.bias)
             corrected, a = u, None
         else:
-            corrected, a = self.gate(h, u)
+            # The gate's layer and the estimate's both read h: one matrix product serves both.
+            weight = torch.cat([self.gate.linear.weight, self.estimate.weight])
+            bias = torch.cat([self.gate.linear.bias, self.estimate.bias])
+            n = self.gate.n_untrusted
+            logits, estimate, e_pre = affine(h, weight, bias).split_with_sizes([n, n, self.config.latent], dim=-1)
+            corrected, a = self.gate.correct(logits, estimate, u)
         c = torch.tanh(affine(corrected, self.correct.weight, self.correct.bias))
-        e = torch.tanh(affine(h, self.estimate.weight, self.estimate.bias))
-        return cast(Tensor, self.decoder(e * c)), a
+        z = torch.tanh(e_pre) * c
+        return cast(Tensor, self.decoder(z, self.outputs if denormalise else None)), a
 
     def forward(self, x_norm: Tensor, h0: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Normalised inputs (B, T, 21), initial state (B, H) or None for zeros → normalised outputs (B, T, 45),
@@ -277,5 +313,5 @@ class BeliefEncoder(nn.Module):
         """One step in SI units: x (21,) or (B, 21), h (H,) or (B, H) → y (45,) or (B, 45), h'."""
         x_norm = self.inputs.normalise(x_raw)
         h_next = self.core.step(x_norm, h)
-        y_norm, _ = self.readout(h_next, x_norm)
-        return self.outputs.denormalise(y_norm), h_next
+        y, _ = self.readout(h_next, x_norm, denormalise=True)
+        return y, h_next
