@@ -1,0 +1,298 @@
+"""The estimator artefact: the one module that knows its file format.
+
+Format 1 is a TorchScript file made by ``torch.jit.trace`` of :meth:`BeliefEncoder.forward_step` for one sample,
+signature ``(x[21], h[H]) -> (y[45], h'[H])`` in SI units, the normalisation statistics inside as buffers, and
+a JSON metadata entry (``goatd/meta.json``) holding the format version, the architecture, the contract tables of
+:mod:`policy.features` and whatever the caller adds (dataset hash, git revision, metrics). Everything else in
+goatd goes through :func:`export` and :func:`load`, so replacing TorchScript (deprecated upstream since torch
+2.11) by another format is a change to this file alone.
+
+TorchScript's DeprecationWarnings are silenced around the calls here and nowhere else, matched by their message,
+so any other deprecation still shows; ``tests/test_policy_export.py`` notices when torch changes its wording.
+
+Threads: :func:`load` sets torch's intra-op thread count (process-wide, default 1). For a single 21-vector step,
+waking a thread pool costs more than the arithmetic; goatd does no other torch work in the daemon's process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import os
+import tempfile
+import warnings
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import Any, Final, cast
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import Tensor, nn
+
+from goatd.errors import GoatdError
+from policy import features
+from policy.model import BeliefEncoder, EncoderConfig
+from policy.numpy_net import input_vector
+
+FORMAT: Final = "goatd.estimator.torchscript"
+FORMAT_VERSION: Final = 1
+META_ENTRY: Final = "goatd/meta.json"
+RESERVED_KEYS: Final = frozenset({"format", "format_version", "architecture", "contract", "torch_version"})
+WARMUP_STEPS: Final = 3
+"""The first traced calls are slow (profiling, then optimising the graph: ~30 ms, ~3 ms, ~0.1 ms)."""
+EXPORT_CHECK_STEPS: Final = 20
+EXPORT_TOLERANCE: Final = 1e-5
+
+
+# torch.jit.trace and torch.jit.load carry no annotations; typed once here for mypy --strict.
+_jit_trace = cast(Callable[..., Any], torch.jit.trace)
+_jit_load = cast(Callable[..., torch.jit.ScriptModule], torch.jit.load)
+
+
+class ArtefactError(GoatdError):
+    """An estimator file is missing, unreadable, corrupt or not an estimator this build can use."""
+
+
+class ContractMismatchError(ArtefactError):
+    """An estimator file whose input/output tables differ from this build's :mod:`policy.features`."""
+
+    def __init__(self, path: str, differences: list[str]) -> None:
+        self.differences = list(differences)
+        super().__init__(f"{path}: the estimator's contract differs from this build's:\n" + "\n".join(differences))
+
+
+def contract() -> dict[str, object]:
+    """The tables of :mod:`policy.features` as JSON values: what an artefact must have been trained on."""
+    return {
+        "inputs": [list(entry) for entry in features.INPUTS],
+        "outputs": [list(entry) for entry in features.OUTPUTS],
+        "untrusted_inputs": list(features.UNTRUSTED_INPUTS),
+        "frame_points": list(features.FRAME_POINTS),
+        "key_points": list(features.KEY_POINTS),
+        "width_left_points": list(features.WIDTH_LEFT_POINTS),
+        "width_right_points": list(features.WIDTH_RIGHT_POINTS),
+        "rate_hz": features.RATE_HZ,
+    }
+
+
+@contextlib.contextmanager
+def _torchscript_deprecation_silenced() -> Iterator[None]:
+    # Deliberate: this module is TorchScript's one user and the issue chose the format; torch warns on every
+    # trace/save/load ("`torch.jit.trace` is deprecated. Please switch to ..."). Only that message is filtered,
+    # only for the duration of the call (catch_warnings restores the filters; not thread-safe, so call export
+    # and load from one thread, as the daemon does at start-up).
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.\w+` is deprecated", category=DeprecationWarning)
+        yield
+
+
+class _Step(nn.Module):
+    """What is traced: the model's step as ``forward``, the signature other runtimes expect."""
+
+    def __init__(self, net: BeliefEncoder) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+        return self.net.forward_step(x, h)
+
+
+def export(model: BeliefEncoder, path: str | os.PathLike[str], metadata: Mapping[str, object]) -> dict[str, object]:
+    """Write ``model`` as a single-sample step artefact at ``path`` (atomically); returns the metadata written.
+
+    ``metadata`` is the caller's (suggested: ``dataset_sha256``, ``git_revision``, ``metrics``); it must be JSON
+    (no NaN) and must not use the keys this module writes (:data:`RESERVED_KEYS`).
+    """
+    clash = RESERVED_KEYS & set(metadata)
+    if clash:
+        raise ValueError(f"metadata keys reserved for the artefact format: {sorted(clash)}")
+    net = copy.deepcopy(model).cpu().float().eval().requires_grad_(False)
+    meta: dict[str, object] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "architecture": net.config.to_dict(),
+        "contract": contract(),
+        "torch_version": torch.__version__,
+        **metadata,
+    }
+    try:
+        meta_json = json.dumps(meta, indent=1, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"metadata is not plain JSON: {e}") from e
+
+    step = _Step(net)
+    example = (net.inputs.mean.clone(), net.initial_state())
+    with torch.no_grad(), _torchscript_deprecation_silenced():
+        traced = _jit_trace(step, example)
+    _check_traced(net, traced)
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # Written beside the target and renamed over it, so a daemon never finds half a file.
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        with _torchscript_deprecation_silenced():
+            torch.jit.save(traced, tmp_name, _extra_files={META_ENTRY: meta_json})
+        os.replace(tmp_name, target)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    return cast(dict[str, object], json.loads(meta_json))
+
+
+def _check_traced(net: BeliefEncoder, traced: Any) -> None:
+    # A trace records one path through Python; stepping both side by side catches a branch it froze wrongly.
+    generator = torch.Generator().manual_seed(0)
+    h_eager = h_traced = net.initial_state()
+    with torch.no_grad():
+        for _ in range(EXPORT_CHECK_STEPS):
+            x = net.inputs.mean + net.inputs.std * torch.randn(features.N_INPUTS, generator=generator)
+            y_eager, h_eager = net.forward_step(x, h_eager)
+            y_traced, h_traced = traced(x, h_traced)
+            error = max(float((y_eager - y_traced).abs().max()), float((h_eager - h_traced).abs().max()))
+            if not error <= EXPORT_TOLERANCE:
+                raise ArtefactError(f"the traced step differs from the eager model by {error:.3g}")
+
+
+class LoadedEstimator:
+    """One robot's estimator from an artefact: ``step(x[21]) -> y[45]``, the hidden state held inside."""
+
+    def __init__(
+        self, module: torch.jit.ScriptModule, frozen: torch.jit.ScriptModule, metadata: dict[str, object], path: str
+    ) -> None:
+        self.path = path
+        self.metadata = metadata
+        """The file's metadata (architecture, contract, the exporter's keys); do not modify."""
+        self.config = EncoderConfig.from_dict(cast(Mapping[str, object], metadata["architecture"]))
+        self._module = module
+        # Steps run the frozen copy: parameters inlined, the model's weight-only arithmetic (stacked layers, folded
+        # normalisation) computed once. Calling forward directly skips nn.Module.__call__'s hook dispatch.
+        self._forward = frozen.forward
+        self._h = torch.zeros(self.config.hidden)
+
+    def reset(self) -> None:
+        """Back to the initial (zero) hidden state: a new run, or after the robot was off for a while."""
+        self._h = torch.zeros(self.config.hidden)
+
+    @property
+    def hidden_state(self) -> npt.NDArray[np.float32]:
+        return cast(npt.NDArray[np.float32], self._h.numpy().copy())
+
+    def step(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        """Raw SI inputs (21,) in :data:`policy.features.INPUTS` order → outputs (45,) in ``OUTPUTS`` order,
+        float32. Raises :class:`policy.numpy_net.EstimatorInputError` (state unchanged) on a bad vector."""
+        y, self._h = self._forward(torch.from_numpy(input_vector(x)), self._h)
+        return cast(npt.NDArray[np.float32], y.numpy())
+
+    def state_dict(self) -> dict[str, npt.NDArray[np.float32]]:
+        """The weights and normalisation buffers under :class:`BeliefEncoder`'s names (for :mod:`numpy_net`)."""
+        return {
+            name.removeprefix("net."): cast(npt.NDArray[np.float32], value.detach().numpy().copy())
+            for name, value in self._module.state_dict().items()
+        }
+
+
+def load(path: str | os.PathLike[str], *, threads: int | None = 1) -> LoadedEstimator:
+    """Open, validate and warm up an artefact. ``threads``: torch's intra-op thread count to set (process-wide;
+    None leaves it). Raises :class:`ArtefactError` (or :class:`ContractMismatchError`) for a file goatd must not
+    run."""
+    name = os.fspath(path)
+    if not Path(name).is_file():
+        raise ArtefactError(f"{name}: no estimator file there")
+    if threads is not None:
+        torch.set_num_threads(threads)
+    extra: dict[str, Any] = {META_ENTRY: ""}
+    try:
+        with _torchscript_deprecation_silenced():
+            module = _jit_load(name, map_location="cpu", _extra_files=extra)
+    except RuntimeError as e:
+        raise ArtefactError(f"{name}: not a readable TorchScript file ({str(e).splitlines()[0]})") from e
+    metadata = _read_metadata(name, extra[META_ENTRY])
+    module.eval()
+    for parameter in module.parameters():
+        parameter.requires_grad_(False)
+    try:
+        with _torchscript_deprecation_silenced():
+            frozen = torch.jit.freeze(module)
+    except RuntimeError as e:
+        raise ArtefactError(f"{name}: the step cannot be frozen: {str(e).splitlines()[0]}") from e
+    estimator = LoadedEstimator(module, frozen, metadata, name)
+    _warm_up(estimator)
+    return estimator
+
+
+def _read_metadata(name: str, raw: bytes | str) -> dict[str, object]:
+    if not raw:
+        raise ArtefactError(f"{name}: no {META_ENTRY} in the file: not a goatd estimator")
+    try:
+        metadata = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ArtefactError(f"{name}: {META_ENTRY} is not JSON ({e})") from e
+    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
+        raise ArtefactError(f"{name}: not a {FORMAT} file")
+    version = metadata.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ArtefactError(f"{name}: format version {version!r}, this build reads {FORMAT_VERSION}")
+    differences = _contract_differences(metadata.get("contract"), contract())
+    if differences:
+        raise ContractMismatchError(name, differences)
+    architecture = metadata.get("architecture")
+    try:
+        EncoderConfig.from_dict(architecture if isinstance(architecture, dict) else {"?": architecture})
+    except ValueError as e:
+        raise ArtefactError(f"{name}: bad architecture in metadata: {e}") from e
+    return metadata
+
+
+def _contract_differences(found: object, expected: dict[str, object]) -> list[str]:
+    if not isinstance(found, dict):
+        return ["no contract tables in the metadata"]
+    differences = []
+    for key in sorted(set(found) | set(expected)):
+        if key not in found:
+            differences.append(f"{key}: missing from the file")
+        elif key not in expected:
+            differences.append(f"{key}: unknown to this build")
+        elif found[key] != expected[key]:
+            differences.append(f"{key}: {_first_difference(found[key], expected[key])}")
+    return differences
+
+
+def _first_difference(found: object, expected: object) -> str:
+    if isinstance(found, list) and isinstance(expected, list):
+        for i, (f, e) in enumerate(zip(found, expected, strict=False)):
+            if f != e:
+                return f"at {i}: file has {f!r}, this build {e!r}"
+        return f"file has {len(found)} entries, this build {len(expected)}"
+    return f"file has {found!r}, this build {expected!r}"
+
+
+def _warm_up(estimator: LoadedEstimator) -> None:
+    # Also a check that the graph is the step it claims to be: shapes and finite values.
+    x = np.zeros(features.N_INPUTS, dtype=np.float32)
+    try:
+        for _ in range(WARMUP_STEPS):
+            y = estimator.step(x)
+    except RuntimeError as e:
+        raise ArtefactError(f"{estimator.path}: the step does not run: {str(e).splitlines()[0]}") from e
+    h = estimator.hidden_state
+    if y.shape != (features.N_OUTPUTS,) or h.shape != (estimator.config.hidden,):
+        raise ArtefactError(f"{estimator.path}: the step returns shapes {y.shape} and {h.shape}")
+    if not (np.isfinite(y).all() and np.isfinite(h).all()):
+        raise ArtefactError(f"{estimator.path}: the step returns non-finite values")
+    estimator.reset()
+
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "ArtefactError",
+    "ContractMismatchError",
+    "LoadedEstimator",
+    "contract",
+    "export",
+    "load",
+]
