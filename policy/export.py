@@ -5,7 +5,9 @@ signature ``(x[21], h[H]) -> (y[45], h'[H])`` in SI units, the normalisation sta
 a JSON metadata entry (``goatd/meta.json``) holding the format version, the architecture, the contract tables of
 :mod:`policy.features` and whatever the caller adds (dataset hash, git revision, metrics). Everything else in
 goatd goes through :func:`export` and :func:`load`, so replacing TorchScript (deprecated upstream since torch
-2.11) by another format is a change to this file alone.
+2.11) by another format is a change to this file alone. The trace records the unbatched path: the artefact steps
+one robot, never a batch. :func:`load` freezes a copy for stepping (weights inlined, the model's weight-only
+arithmetic folded) and keeps the file's module for :meth:`LoadedEstimator.state_dict`.
 
 TorchScript's DeprecationWarnings are silenced around the calls here and nowhere else, matched by their message,
 so any other deprecation still shows; ``tests/test_policy_export.py`` notices when torch changes its wording.
