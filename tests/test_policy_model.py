@@ -161,7 +161,7 @@ def test_config_round_trip_and_validation() -> None:
     with pytest.raises(ValueError, match="hidden"):
         EncoderConfig.from_dict({"hidden": "32"})
     with pytest.raises(ValueError, match="core"):
-        EncoderConfig(core="lstm")  # type: ignore[arg-type]
+        EncoderConfig(core="lstm")
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=IDS)
