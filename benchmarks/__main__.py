@@ -7,7 +7,7 @@ import platform
 import sys
 import time
 
-SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim")
+SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim", "benchmarks.policy")
 
 
 def table(rows: list[dict[str, object]]) -> str:

@@ -122,7 +122,7 @@ def generate(
     manifest = {
         "schema": MANIFEST_SCHEMA,
         "mix": mix.name,
-        "git_revision": _git_revision(),
+        "git_revision": git_revision(),
         "sha256": dataset_digest(out_dir, results),
         "generated_unix_s": time.time(),
         "wall_s": time.perf_counter() - started,
@@ -136,7 +136,7 @@ def generate(
     return manifest
 
 
-def _git_revision() -> str:
+def git_revision() -> str:
     """The generator's commit, marked -dirty when tracked files differ from it."""
     revision = _git("rev-parse", "--short", "HEAD")
     if revision is None:

@@ -1,0 +1,67 @@
+"""``goatd train`` (what ``make train`` runs): train the belief encoder on a dataset and export the artefact.
+
+Reads the dataset's training split (``goatd data`` output, or real recordings laid out the same way), trains
+with the paper's recipe (policy/train.py) within ``--budget-s``, and writes the TorchScript artefact with its
+metadata: the contract tables, the architecture, the dataset's SHA-256, the git revision, the training settings
+and validation figures. ``--ungated`` trains the ablation without the belief encoder's gate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", default="data/sim", help="dataset directory with manifest.json (default data/sim)")
+    parser.add_argument("--out", help="artefact path (default policy/goat_estimator.pt, or _ungated.pt)")
+    parser.add_argument("--ungated", action="store_true", help="the ablation: the same network without the gate")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=80, help="at most this many epochs (early stopping)")
+    parser.add_argument("--budget-s", type=float, default=12 * 60.0, help="wall-clock budget for training")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from bench.sim.mix import git_revision
+    from policy import export
+    from policy.data.build import build_split, read_manifest
+    from policy.train import TrainSettings, print_progress, summary, train
+
+    if args.epochs < 1 or not args.budget_s > 0:
+        print("goatd train: --epochs and --budget-s must be positive", file=sys.stderr)
+        return 2
+    out = Path(args.out or ("policy/goat_estimator_ungated.pt" if args.ungated else "policy/goat_estimator.pt"))
+    started = time.monotonic()
+    manifest = read_manifest(args.data)
+    runs = build_split(args.data, "train")
+    print(f"goatd train: {len(runs)} training runs read in {time.monotonic() - started:.0f} s", file=sys.stderr)
+    settings = TrainSettings(seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s)
+    result = train(runs, settings, progress=print_progress)
+    metadata = {
+        "name": "goat belief encoder" + (" (ungated ablation)" if args.ungated else ""),
+        "rate_hz": 20.0,
+        "dataset": {"path": str(args.data), "sha256": manifest.get("sha256"), "mix": manifest.get("mix")},
+        "git_revision": git_revision(),
+        "created_unix_s": time.time(),
+        "training": summary(result),
+        "metrics": {"validation_frame_point_rmse_mm": result.validation_frame_point_rmse_mm},
+    }
+    written = export.export(result.model, out, metadata)
+    print(
+        json.dumps(
+            {
+                "artefact": str(out),
+                "epochs": result.epochs_run,
+                "best_epoch": result.best_epoch,
+                "validation_frame_point_rmse_mm": round(result.validation_frame_point_rmse_mm, 1),
+                "wall_s": round(time.monotonic() - started, 1),
+                "format": written["format"],
+            }
+        ),
+        flush=True,
+    )
+    return 0

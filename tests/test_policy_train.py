@@ -1,0 +1,89 @@
+"""The trainer: the paper's loss, augmentation that corrupts only what it should, validation runs held out per
+scenario, and a short training that learns a synthetic mapping and exports a loadable artefact."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from policy import export, features
+from policy.data.build import RunData
+from policy.train import TrainSettings, augment, paper_loss, split_validation, statistics, train
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _run(name: str, scenario: str, seed: int, n: int = 600) -> RunData:
+    """A synthetic run whose targets are a smooth function of its inputs (stationary, slowly varying)."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, features.N_INPUTS))
+    for t in range(1, n):
+        x[t] = 0.9 * x[t - 1] + rng.normal(0.0, 0.3, features.N_INPUTS)
+    mixing = np.random.default_rng(0).normal(0.0, 0.3, (features.N_INPUTS, features.N_OUTPUTS))
+    y = np.tanh(x @ mixing)
+    mask = np.ones(n, dtype=bool)
+    mask[:5] = False
+    y[:5] = np.nan
+    return RunData(
+        name=name,
+        split="train",
+        times_s=np.arange(n) * 0.05,
+        seq=np.arange(n),
+        inputs=x,
+        targets=y,
+        input_valid=np.ones(n, dtype=bool),
+        target_valid=mask,
+        meta={"scenario": scenario},
+    )
+
+
+def test_paper_loss_weights_each_error_by_one_plus_the_target() -> None:
+    prediction = torch.tensor([[[1.0, 0.0], [3.0, 0.0]]])
+    target = torch.tensor([[[0.0, 1.0], [1.0, 0.0]]])
+    mask = torch.tensor([[True, False]])
+    # Only the first row counts: (1 - 0)² / 1 + (0 - 1)² / 2.
+    assert float(paper_loss(prediction, target, mask)) == pytest.approx(1.5)
+
+
+def test_augmentation_keeps_time_consistent_offsets_and_faults_only_tendons() -> None:
+    base = _run("r", "s", 1).inputs
+    std = base.std(axis=0)
+    settings = dataclasses.replace(TrainSettings(), tendon_fault_share=1.0, noise_std=0.0, sinusoid_amplitude=0.0)
+    copy = augment(base, std, settings, np.random.default_rng(3))
+    difference = copy - base
+    others = [k for k in range(features.N_INPUTS) if k not in features.UNTRUSTED_INPUTS]
+    # With noise and sinusoids off, what is left on the trusted inputs is one constant offset per channel.
+    assert np.allclose(difference[:, others], difference[0, others])
+    tendons = difference[:, list(features.UNTRUSTED_INPUTS)]
+    assert not np.allclose(tendons, tendons[0]), "a tendon fault starts part-way and changes the tendon input"
+
+
+def test_validation_holds_out_whole_runs_of_every_repeated_scenario() -> None:
+    runs = [_run(f"{s}_{i}", s, i) for s in ("a", "b") for i in range(4)] + [_run("c_0", "c", 9)]
+    training, validation = split_validation(runs, 0.15, seed=0)
+    assert {r.meta["scenario"] for r in validation} >= {"a", "b"}
+    assert not {r.name for r in training} & {r.name for r in validation}
+    assert len(training) + len(validation) == len(runs)
+
+
+def test_short_training_learns_and_exports_an_artefact_that_steps_like_the_model(tmp_path: Path) -> None:
+    runs = [_run(f"s_{i}", "s", i) for i in range(6)]
+    settings = TrainSettings(epochs=8, patience=8, batch=4, segment=100, copies=1, budget_s=90.0)
+    result = train(runs, settings)
+    first, last = result.history[0]["val_loss"], result.best_validation_loss
+    assert last < 0.7 * first
+    mean, std, _, _ = statistics([r for r in runs if r.name in result.train_runs])
+    assert np.allclose(result.model.inputs.mean.numpy(), mean, atol=1e-5)
+    path = tmp_path / "estimator.pt"
+    export.export(result.model, path, {"training": {"epochs": result.epochs_run}})
+    loaded = export.load(path)
+    h = result.model.initial_state()
+    with torch.no_grad():
+        for row in runs[0].inputs[:50]:
+            y_model, h = result.model.forward_step(torch.as_tensor(row, dtype=torch.float32), h)
+            assert np.allclose(loaded.step(row), y_model.numpy(), atol=1e-5)
+    del std
