@@ -23,6 +23,9 @@ pytestmark = pytest.mark.timeout(90)
 
 DYNAMIC = ("g_yawing_in_place", 40.0, 1)
 STATIC = ("a_static_circle", 15.0, 2)
+STILL = ("b_static_rover", 15.0, 2)
+"""Settled before the take starts and never moved: nothing to correlate (the circle starts from its built pose and
+settles on camera, which the alignment can use)."""
 
 
 def sim_run(factory: pytest.TempPathFactory, scenario: str, duration_s: float, seed: int) -> Path:
@@ -114,8 +117,8 @@ def test_a_yawing_run_is_aligned_within_10_ms(tmp_path_factory: pytest.TempPathF
     assert result.take_time_s(t) == pytest.approx(t + result.offset_s - start)
 
 
-def test_a_static_run_falls_back_to_the_clock_prior_flagged(tmp_path_factory: pytest.TempPathFactory) -> None:
-    stem = sim_run(tmp_path_factory, *STATIC)
+def test_a_still_run_falls_back_to_the_clock_prior_flagged(tmp_path_factory: pytest.TempPathFactory) -> None:
+    stem = sim_run(tmp_path_factory, *STILL)
     arrays, targets, start = _inputs(stem)
     result = align(arrays, targets, start, prior_offset_s=0.25)  # type: ignore[arg-type]
     assert result.method == "prior" and not result.confident

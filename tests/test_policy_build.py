@@ -86,7 +86,11 @@ def test_a_dynamic_run_gives_aligned_rows_that_carry_the_log_values(tmp_path_fac
 
 def test_a_static_circle_has_the_ring_geometry_in_the_frame(tmp_path_factory: pytest.TempPathFactory) -> None:
     run = _build(sim_run(tmp_path_factory, *STATIC))
-    assert not run.meta["alignment"]["confident"]
+    alignment = run.meta["alignment"]
+    # The circle settles from its built pose on camera: when that is enough to align on, it must be right.
+    if alignment["confident"]:
+        truth = json.loads(Path(str(run.meta["robot_log"]).replace(".robot.jsonl.gz", ".truth.json")).read_text())
+        assert abs(alignment["offset_s"] - truth["mocap_clock_minus_robot_clock_s"]) < 0.1
     rows = run.targets[run.mask]
     assert rows.shape[0] > 100
     points = rows[:, :36].reshape(-1, 12, 3).mean(axis=0)

@@ -52,6 +52,7 @@ from goatd.formats.motive_csv import MotiveTake
 from goatd.formats.robot_log import LogHeader
 from policy.data.frame import FrameTargets, ema, ema_alpha
 from policy.data.inputs import world_yaw_rate
+from policy.features import FRAME_POINT_SLICE, WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -65,6 +66,21 @@ SPEED_WEIGHT: Final = 0.3
 """Scale of the forward-speed channel against the yaw channel: the body's speed follows the wheels' with the
 mechanical lag of the drive (tens of ms), the yaw rate the frame's within a few ms, so the yaw rate leads
 wherever there is turning, and the speed decides only runs that drive straight."""
+SHAPE_WEIGHT: Final = 0.5
+"""Scale of the shape channel: the rate of the tendons' mean length against the rate of the width W (m/s both).
+Reeling 0.6 m of tendon moves W by ~0.2 m, so the two rates differ by a factor of ~3 in size and agree in sign;
+the correlation is normalised, and this weight only sets the channel's share against the motion channels. It
+is what places a run that morphs standing still, where neither yaw nor speed moves. At 1.0 it outweighed the
+motion of a rolling sphere (whose width lags its tendons) and placed those runs a second off with confidence;
+at 0.5 morphs still align within ~35 ms and the rolling runs are flagged instead (measured on make data's set)."""
+STRONG_CORRELATION: Final = 0.9
+STRONG_PEAK_RATIO: Final = 1.2
+"""A peak this high is trusted with a smaller margin over the rest: periodic driving (forward and back on a
+schedule) leaves side peaks at the period's lag that keep the ratio near 1.4 although the main peak is right."""
+DISTINCT_CORRELATION: Final = 0.5
+DISTINCT_PEAK_RATIO: Final = 5.0
+"""A moderate peak is trusted when nothing else comes near it: one event in an otherwise still run (a tendon
+coming off) correlates only partly, as the frame and the payload answer it differently, but at one lag only."""
 MIN_MOTION_M_S: Final = 0.01
 """The mocap channels' pooled standard deviation below which the run counts as still (a yaw rate of 0.02 rad/s)."""
 WINDOW_S: Final = 30.0
@@ -183,15 +199,33 @@ def robot_motion(arrays: dict[str, npt.NDArray[Any]]) -> MotionSignals:
     else:
         yaw_at_t = np.full_like(t, np.nan)
     speed = np.mean(np.asarray(arrays["wheels.velocity_m_s"], dtype=np.float64), axis=1)
-    return MotionSignals(t, np.stack([YAW_RATE_LEVER_M * yaw_at_t, SPEED_WEIGHT * speed], axis=1))
+    tendon = np.mean(np.asarray(arrays["winches.tendon_length_m"], dtype=np.float64), axis=1)
+    tendon_rate = np.gradient(tendon, t) if t.shape[0] > 1 else np.zeros_like(t)
+    return MotionSignals(
+        t, np.stack([YAW_RATE_LEVER_M * yaw_at_t, SPEED_WEIGHT * speed, SHAPE_WEIGHT * tendon_rate], axis=1)
+    )
 
 
 def mocap_motion(targets: FrameTargets, start_unix_s: float) -> MotionSignals:
     """The alignment channels from the take's frame targets, at the take's frames on the mocap clock."""
-    values = np.stack([YAW_RATE_LEVER_M * targets.world_yaw_rate_rad_s, SPEED_WEIGHT * targets.targets[:, 36]], axis=1)
-    # A tipped or rolling frame (the sphere) turns about axes the hanging payload does not follow: not comparable.
-    values[targets.rotation[:, 2, 2] < MAX_TILT_COS] = np.nan
-    return MotionSignals(targets.times_s + start_unix_s, values)
+    points = targets.targets[:, FRAME_POINT_SLICE].reshape(-1, 12, 3)
+    width = np.linalg.norm(
+        points[:, list(WIDTH_LEFT_POINTS)].mean(axis=1) - points[:, list(WIDTH_RIGHT_POINTS)].mean(axis=1), axis=1
+    )
+    t = targets.times_s
+    width_rate = np.gradient(width, t) if t.shape[0] > 1 else np.zeros_like(t)
+    values = np.stack(
+        [
+            YAW_RATE_LEVER_M * targets.world_yaw_rate_rad_s,
+            SPEED_WEIGHT * targets.targets[:, 36],
+            SHAPE_WEIGHT * width_rate,
+        ],
+        axis=1,
+    )
+    # A tipped or rolling frame (the sphere) turns about axes the hanging payload does not follow: its motion
+    # channels are not comparable, while its width still is.
+    values[targets.rotation[:, 2, 2] < MAX_TILT_COS, :2] = np.nan
+    return MotionSignals(t + start_unix_s, values)
 
 
 # --- the correlation ----------------------------------------------------------------------------------------
@@ -256,23 +290,27 @@ def cross_correlate(
     if smooth_s > 0.0:
         alpha = ema_alpha(step_s, smooth_s)
         va, vb = ema(va, alpha), ema(vb, alpha)
-    ma = np.all(np.isfinite(va), axis=1).astype(np.float64)
-    mb = np.all(np.isfinite(vb), axis=1).astype(np.float64)
-    va = np.where(ma[:, None] > 0, va, 0.0)
-    vb = np.where(mb[:, None] > 0, vb, 0.0)
+    # Masks per channel: a tipped frame drops its motion channels while its width still counts.
+    ma = np.isfinite(va).astype(np.float64)
+    mb = np.isfinite(vb).astype(np.float64)
+    va = np.where(ma > 0, va, 0.0)
+    vb = np.where(mb > 0, vb, 0.0)
     size = 1 << math.ceil(math.log2(n_a + n_b))
 
-    count = _xcorr(ma, mb, size)
+    count = np.zeros(size)
     cov = np.zeros(size)
     var_a = np.zeros(size)
     var_b = np.zeros(size)
     with np.errstate(invalid="ignore", divide="ignore"):
         for c in range(va.shape[1]):
-            sum_a = _xcorr(va[:, c], mb, size)
-            sum_b = _xcorr(ma, vb[:, c], size)
-            cov += _xcorr(va[:, c], vb[:, c], size) - sum_a * sum_b / count
-            var_a += _xcorr(va[:, c] ** 2, mb, size) - sum_a**2 / count
-            var_b += _xcorr(ma, vb[:, c] ** 2, size) - sum_b**2 / count
+            n_c = _xcorr(ma[:, c], mb[:, c], size)
+            count = np.maximum(count, n_c)
+            n_c = np.maximum(np.round(n_c), 1.0)
+            sum_a = _xcorr(va[:, c], mb[:, c], size)
+            sum_b = _xcorr(ma[:, c], vb[:, c], size)
+            cov += _xcorr(va[:, c], vb[:, c], size) - sum_a * sum_b / n_c
+            var_a += _xcorr(va[:, c] ** 2, mb[:, c], size) - sum_a**2 / n_c
+            var_b += _xcorr(ma[:, c], vb[:, c] ** 2, size) - sum_b**2 / n_c
 
     lag_steps = np.arange(-round(window_s / step_s), round(window_s / step_s) + 1)
     m = lag_steps - j0
@@ -283,8 +321,8 @@ def cross_correlate(
     enough = (n_overlap >= min_overlap_fraction * min(n_a, n_b)) & (n_overlap >= 3)
     # An overlap where either side hardly moves gives a Pearson ratio of round-off: demand a share of each
     # recording's own variance (per sample) before trusting it.
-    total_a = float(np.sum(np.var(va[ma > 0], axis=0))) if ma.any() else 0.0
-    total_b = float(np.sum(np.var(vb[mb > 0], axis=0))) if mb.any() else 0.0
+    total_a = sum(float(np.var(va[ma[:, c] > 0, c])) for c in range(va.shape[1]) if ma[:, c].any())
+    total_b = sum(float(np.var(vb[mb[:, c] > 0, c])) for c in range(vb.shape[1]) if mb[:, c].any())
     with np.errstate(invalid="ignore", divide="ignore"):
         per_a = var_a[m] / np.maximum(n_overlap, 1.0)
         per_b = var_b[m] / np.maximum(n_overlap, 1.0)
@@ -375,7 +413,10 @@ def align(
     found = cross_correlate(robot_motion(arrays), mocap, center_s=prior_offset_s, window_s=window_s)
     finite = np.all(np.isfinite(mocap.values), axis=1)
     motion = float(np.sqrt(np.sum(np.var(mocap.values[finite], axis=0)))) if finite.sum() > 1 else 0.0
-    good = found.peak >= min_correlation and found.peak_ratio >= min_peak_ratio and motion >= MIN_MOTION_M_S
+    clear = found.peak >= min_correlation and found.peak_ratio >= min_peak_ratio and motion >= MIN_MOTION_M_S
+    strong = found.peak >= STRONG_CORRELATION and found.peak_ratio >= STRONG_PEAK_RATIO
+    distinct = found.peak >= DISTINCT_CORRELATION and found.peak_ratio >= DISTINCT_PEAK_RATIO
+    good = clear or strong or distinct
     summary = (
         f"yaw-rate/speed cross-correlation peak {found.peak:.3f} at {found.offset_s:+.4f} s, "
         f"{found.peak_ratio:.2f}× the best outside its lobe, over {found.overlap_s:.1f} s, "
