@@ -47,3 +47,33 @@ zenoh:                         # the Zenoh session: telemetry out, commands in
   connect: []                  # endpoints to connect to, e.g. [tcp/192.168.1.10:7447]
   listen: []                   # endpoints to listen on, e.g. [tcp/0.0.0.0:7447]; empty: zenoh's default
   multicast_scouting: true     # find peers on the LAN by UDP multicast (false for isolated networks)
+
+control:                       # the control loop: feedforward PID (paper eqs. 2-3), width W (eq. 5), mixing (eq. 4), limits
+  rate_hz: 20.0                # Hz; loop rate on absolute deadlines (the paper's 20 Hz; 1-200, 100 must hold)
+  pid_enabled: true            # false: feed-forward only (wheels get the command as is), the paper's "without PID"
+  pid_reference_rate_hz: 20.0  # Hz; ki, kd and wind_down are per step at this rate; other rates rescale by dt
+  wind_down: 0.95              # alpha of eq. 3: past errors decay by alpha per step (0.95: ~1 s); 1 = plain sum
+  forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}    # forward-velocity gains (paper: 1 / 0 / 0.1); integral term <= 0.2 m/s
+  yaw: {kp: 1.0, ki: 0.01, kd: 0.01, integral_limit: 0.5}      # yaw-rate gains (paper: 1 / 0.01 / 0.01); integral term <= 0.5 rad/s
+  derivative_filter_s: 0.0     # s; low-pass time constant on the derivative (of the measurement); 0 = none, as the paper
+  zero_command_idle: true      # both commands zero: PID output zero and integral cleared (no creep on estimator bias)
+  width_mode: estimated        # W for mixing: estimated (eq. 5 from the frame points) or fixed (fixed_width_m)
+  fixed_width_m: 0.5           # m; W in fixed mode (the paper's comparison: 0.5 m, the rover's width)
+  fallback_width_m: 0.5        # m; W when the estimate is bad and no good one was seen yet (else the last good one)
+  min_width_m: 0.1             # m; estimates of W below this are rejected as implausible
+  max_width_m: 1.5             # m; estimates of W above this are rejected as implausible
+  max_lin_m_s: 0.4             # m/s; forward speed commands are clamped to +-this
+  max_yaw_rad_s: 1.0           # rad/s; yaw rate commands are clamped to +-this
+  max_wheel_speed_m_s: null    # m/s; rim speed limit after mixing; null = motors.wheels.velocity_limit_rad_s x radius_m
+  max_accel_m_s2: 1.0          # m/s^2; a wheel's command changes by at most this x dt per tick (also the stop ramp)
+  command_timeout_s: 0.5       # s; no velocity command this long: wheels ramp to zero, fault flagged
+  imu_stale_s: 0.05            # s; IMU sample older than this: flagged stale
+  imu_stop_s: 0.25             # s; IMU sample older than this: wheels ramp to zero until samples return
+  morph_rate_m_s: 0.05         # m/s; winch targets move towards a morph command at most this fast, per tendon
+  min_tendon_m: 0.5            # m; shortest tendon length a morph command may ask for
+  max_tendon_m: 1.8            # m; longest tendon length a morph command may ask for
+  shapes:                      # named shapes for cmd/morph, as tendon lengths [left, right] in m (the simulated robot's)
+    circle: [1.726, 1.726]     # m; (A) circle, the rods alone hold the ring (W 0.70 m in the simulation)
+    rover: [1.12, 1.12]        # m; (B) rover (W 0.50 m)
+    intermediate: [0.8, 0.8]   # m; (D) intermediate saddle
+    sphere: [0.63, 0.63]       # m; (C) sphere

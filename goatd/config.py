@@ -22,6 +22,7 @@ import yaml
 
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.xsens.settings import ImuSettings
+from goatd.control.settings import ControlSettings
 from goatd.errors import ConfigError
 from goatd.schema import setting
 from goatd.zenoh_session import ZenohSettings
@@ -45,6 +46,7 @@ class Config:
     motors: MotorsSettings = setting(MotorsSettings, doc="the Dynamixel bus: wheels and winches")
     imu: ImuSettings = setting(ImuSettings, doc="the payload IMU")
     zenoh: ZenohSettings = setting(ZenohSettings, doc="the Zenoh session: telemetry out, commands in")
+    control: ControlSettings = setting(ControlSettings, doc="the control loop: PID, width, limits, safety, shapes")
 
 
 T = TypeVar("T")

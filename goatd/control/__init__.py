@@ -1,0 +1,19 @@
+"""The wheel controller's pieces, as plain libraries the daemon's loop calls once per tick.
+
+* :mod:`goatd.control.settings` — the ``control:`` configuration section;
+* :mod:`goatd.control.pid` — the paper's feedforward PID with wind-down (Yuryev et al. eqs. 2-3) for forward
+  velocity and yaw rate against the estimator's velocities;
+* :mod:`goatd.control.mixing` — width W from the estimated frame points (eq. 5), wheel mixing (eq. 4), command,
+  speed and acceleration limits, the stop ramp and the morph rate limit.
+
+Nothing here does I/O or reads a clock: the caller passes ``dt_s``, so the same code runs on the robot, in the
+simulator and in tests.
+"""
+
+from __future__ import annotations
+
+from goatd.errors import GoatdError
+
+
+class ControlError(GoatdError):
+    """A controller was called with values it cannot act on (a non-finite command, a non-positive dt)."""
