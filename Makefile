@@ -45,5 +45,26 @@ install-udev:
 	udevadm control --reload-rules
 	udevadm trigger --subsystem-match=tty
 
+# On the robot (root, from a clone, network for pip): the goatd system user (in dialout), a fresh copy of the
+# source in /opt/goatd/src installed (not editable) into /opt/goatd/.venv (the unit runs /opt/goatd/.venv/bin/goatd),
+# the config in /etc/goatd (an existing one is kept, and checked), the udev rules, the unit; then enable it.
+# Start with: systemctl start goatd; follow with: journalctl -u goatd -f.
+.PHONY: install-service
+install-service: install-udev
+	getent group dialout >/dev/null
+	id -u goatd >/dev/null 2>&1 || useradd --system --user-group --home-dir /var/lib/goatd --no-create-home --shell /usr/sbin/nologin goatd
+	usermod -a -G dialout goatd
+	rm -rf /opt/goatd/src
+	install -d -m 0755 /opt/goatd/src
+	cp -r pyproject.toml README.md goatd drivers policy bench config systemd /opt/goatd/src/
+	test -x /opt/goatd/.venv/bin/python || $(PYTHON) -m venv /opt/goatd/.venv
+	/opt/goatd/.venv/bin/python -m pip install --quiet /opt/goatd/src
+	install -d -m 0750 -o root -g goatd /etc/goatd
+	test -e /etc/goatd/goatd.yaml || install -m 0640 -o root -g goatd config/goatd.yaml /etc/goatd/goatd.yaml
+	/opt/goatd/.venv/bin/goatd check-config /etc/goatd/goatd.yaml >/dev/null
+	install -m 0644 systemd/goatd.service /etc/systemd/system/goatd.service
+	systemctl daemon-reload
+	systemctl enable goatd.service
+
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
