@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench data sim venv clean install-udev
+.PHONY: run test lint typecheck bench data train train-ablation eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -34,6 +34,18 @@ bench: $(STAMP)
 # Simulated training and held-out data (bench/mixes/default.yaml) into data/sim/; a few minutes on 2 cores.
 data: $(STAMP)
 	$(BIN)/goatd data --mix default --out data/sim
+
+# The shipped estimator (policy/goat_estimator.pt) from make data's output: at most ~13 minutes on 2 cores.
+train: $(STAMP)
+	$(BIN)/goatd train --data data/sim --out policy/goat_estimator.pt
+
+# The same network without the belief encoder's gate, on the same data, for the ablation in the evaluation.
+train-ablation: $(STAMP)
+	$(BIN)/goatd train --data data/sim --ungated --out policy/goat_estimator_ungated.pt
+
+# Table I on the held-out split: the estimator, the ablation and the classical baseline, with plots.
+eval: $(STAMP)
+	$(BIN)/goatd eval --model policy/goat_estimator.pt --ablation policy/goat_estimator_ungated.pt --data data/sim --out reports/eval
 
 # The simulated robot alone, in real time on two pseudo-terminals, for a daemon or goatd probe to open.
 sim: $(STAMP)

@@ -280,9 +280,11 @@ def train(
             best_loss, best_state, best_epoch, best_rmse = val_loss, copy.deepcopy(model.state_dict()), epoch, val_rmse
         if progress is not None:
             mark = " *" if improved else ""
+            # Over the bar's line, which it is as long as.
             progress(
-                f"epoch {epoch:3d}: train {history[-1]['train_loss']:.4f}  val {val_loss:.4f}  "
-                f"frame points {val_rmse:5.1f} mm{mark}\n"
+                f"\repoch {epoch:3d}: train {history[-1]['train_loss']:.4f}  val {val_loss:.4f}  "
+                f"frame points {val_rmse:5.1f} mm{mark}".ljust(70)
+                + "\n"
             )
         if epoch - best_epoch >= s.patience:
             break
