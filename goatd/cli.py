@@ -25,6 +25,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("probe", "imu"), "probe_imu", "measure an MTi's sample rate and show its latest sample"),
     (("sim",), "sim", "the simulated robot in real time behind emulated motors and IMU on pseudo-terminals"),
     (("data",), "data", "generate simulated robot logs and motion-capture files for training and testing"),
+    (("train",), "train", "train the belief-encoder estimator on a dataset and export its artefact"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),
     (("eval",), "eval", "score the estimator, the classical baseline and the ablation in the paper's Table I"),
 )
