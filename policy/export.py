@@ -130,19 +130,24 @@ def export(model: BeliefEncoder, path: str | os.PathLike[str], metadata: Mapping
         traced = _jit_trace(step, example)
     _check_traced(net, traced)
 
-    target = Path(path)
+    _save_atomically(traced, Path(path), meta_json)
+    return cast(dict[str, object], json.loads(meta_json))
+
+
+def _save_atomically(module: Any, target: Path, meta_json: str) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     # Written beside the target and renamed over it, so a daemon never finds half a file.
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
+    # mkstemp makes it private; the artefact is read by the service's own user and committed to the repo.
+    os.chmod(tmp_name, 0o644)
     try:
         with _torchscript_deprecation_silenced():
-            torch.jit.save(traced, tmp_name, _extra_files={META_ENTRY: meta_json})
+            torch.jit.save(module, tmp_name, _extra_files={META_ENTRY: meta_json})
         os.replace(tmp_name, target)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
         raise
-    return cast(dict[str, object], json.loads(meta_json))
 
 
 def _check_traced(net: BeliefEncoder, traced: Any) -> None:
@@ -224,6 +229,28 @@ def load(path: str | os.PathLike[str], *, threads: int | None = 1) -> LoadedEsti
     estimator = LoadedEstimator(module, frozen, metadata, name)
     _warm_up(estimator)
     return estimator
+
+
+def update_metadata(path: str | os.PathLike[str], updates: Mapping[str, object]) -> dict[str, object]:
+    """Merge ``updates`` into an artefact's metadata (e.g. the evaluation's metrics, known only after training),
+    rewriting the file atomically; the network is untouched. Returns the new metadata."""
+    name = os.fspath(path)
+    clash = RESERVED_KEYS & set(updates)
+    if clash:
+        raise ValueError(f"metadata keys reserved for the artefact format: {sorted(clash)}")
+    extra: dict[str, Any] = {META_ENTRY: ""}
+    try:
+        with _torchscript_deprecation_silenced():
+            module = _jit_load(name, map_location="cpu", _extra_files=extra)
+    except RuntimeError as e:
+        raise ArtefactError(f"{name}: not a readable TorchScript file ({str(e).splitlines()[0]})") from e
+    metadata = _read_metadata(name, extra[META_ENTRY]) | dict(updates)
+    try:
+        meta_json = json.dumps(metadata, indent=1, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"metadata is not plain JSON: {e}") from e
+    _save_atomically(module, Path(name), meta_json)
+    return cast(dict[str, object], json.loads(meta_json))
 
 
 def _read_metadata(name: str, raw: bytes | str) -> dict[str, object]:

@@ -22,6 +22,7 @@ from policy.export import (
     contract,
     export,
     load,
+    update_metadata,
 )
 from policy.model import BeliefEncoder, EncoderConfig
 from policy.numpy_net import EstimatorInputError, NumpyNet
@@ -244,3 +245,19 @@ def test_torchscript_deprecation_is_handled_here_and_only_here(tmp_path: Path, n
         issubclass(w.category, DeprecationWarning) and str(w.message).startswith("`torch.jit.load` is deprecated")
         for w in caught
     )
+
+
+def test_metadata_can_be_added_after_training_without_touching_the_network(artefact: Path) -> None:
+    before = load(artefact)
+    rng = np.random.default_rng(4)
+    inputs = rng.normal(0.0, 1.0, (30, features.N_INPUTS)).astype(np.float32)
+    expected = [before.step(row) for row in inputs]
+    written = update_metadata(artefact, {"metrics": {"evaluation": {"frame_points_mm": 12.5}}})
+    assert written["metrics"] == {"evaluation": {"frame_points_mm": 12.5}}
+    after = load(artefact)
+    assert after.metadata["metrics"] == {"evaluation": {"frame_points_mm": 12.5}}
+    assert after.metadata["contract"] == before.metadata["contract"]
+    assert all(np.array_equal(after.step(row), y) for row, y in zip(inputs, expected, strict=True))
+    assert oct(artefact.stat().st_mode & 0o777) == "0o644"
+    with pytest.raises(ValueError, match="reserved"):
+        update_metadata(artefact, {"format": "other"})

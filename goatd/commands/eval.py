@@ -27,6 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="test", help="split to score (default: test)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.add_argument(
+        "--embed-metrics",
+        action="store_true",
+        help="write the headline figures into the artefacts' metadata (make train does, after training)",
+    )
+    parser.add_argument(
         "--baseline-gravity",
         choices=("accelerometer", "mti"),
         default="accelerometer",
@@ -96,4 +101,32 @@ def run(args: argparse.Namespace) -> int:
     )
     print(text)
     print(f"goatd eval: wrote {md_path}, {json_path} and {len(plots)} figure(s) into {out}")
+    if args.embed_metrics:
+        for role, path in (("estimator", args.model), ("ablation", args.ablation)):
+            if path is None:
+                continue
+            report = reports[role]
+            e_row, a_row = report.scenario("(E)"), report.scenario("(A)")
+            metrics = {
+                "split": args.split,
+                "dataset_sha256": str(read_manifest(data).get("sha256", "")),
+                "headline": report.headline(),
+                "scenario_e_frame_points_mm": e_row.metrics()["frame_points_mm"] if e_row else None,
+                "scenario_a_frame_points_mm": a_row.metrics()["frame_points_mm"] if a_row else None,
+            }
+            previous = export.load(path, threads=None).metadata.get("metrics")
+            merged = (dict(previous) if isinstance(previous, dict) else {}) | {"evaluation": metrics}
+            export.update_metadata(path, {"metrics": _finite(merged)})
+            print(f"goatd eval: metrics written into {path}")
     return 0
+
+
+def _finite(value: object) -> object:
+    """JSON without NaN: a metric that could not be computed is null."""
+    import math
+
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
