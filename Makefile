@@ -35,9 +35,11 @@ bench: $(STAMP)
 data: $(STAMP)
 	$(BIN)/goatd data --mix default --out data/sim
 
-# The shipped estimator (policy/goat_estimator.pt) from make data's output: at most ~13 minutes on 2 cores.
+# The shipped estimator (policy/goat_estimator.pt) from make data's output, its held-out figures written into
+# its metadata: about 5 minutes on 2 cores (budget 12).
 train: $(STAMP)
 	$(BIN)/goatd train --data data/sim --out policy/goat_estimator.pt
+	$(BIN)/goatd eval --model policy/goat_estimator.pt --data data/sim --out reports/eval --embed-metrics
 
 # The same network without the belief encoder's gate, on the same data, for the ablation in the evaluation.
 train-ablation: $(STAMP)

@@ -5,7 +5,11 @@ artefact, :class:`policy.numpy_net.NumpyNet`, :class:`ModelStepper` around an ea
 baseline of :mod:`policy.baseline`). Per run it is reset, then stepped through every row in order, as the daemon
 would step it: rows whose inputs have NaN are still stepped (with each missing input held at its last valid
 value, zero before the first), because skipping them would change the recurrent state's timing; only rows with
-``mask`` True (every input and target finite) are scored.
+``mask`` True (every input and target finite) are scored. A static run (the run's ``kind``) is scored on its last
+:data:`STATIC_SCORED_S` seconds only, as the paper scores its static shapes on 5 s of a held shape: its start
+holds the estimator's warm-up from the zero state and, where the take could not be aligned by motion (a still
+run has none; the clock prior is used), targets shifted by the clocks' error across any transient (scenario E's
+tendon coming off). The full-run figures are in the JSON (``runs[].full_run``).
 
 Errors per scored row k, with p̂, p the 12 estimated and true frame points, ĝ, g the gravity vectors::
 
@@ -373,6 +377,24 @@ def _nanstat(fn: Callable[[FloatArray], Any], values: FloatArray) -> float:
     return float(fn(values)) if np.isfinite(values).any() else math.nan
 
 
+def _full_run_metrics(r: RunResult) -> dict[str, float]:
+    """Every valid row of the run, the static runs' first seconds included."""
+    valid = np.all(np.isfinite(r.targets), axis=1) & np.all(np.isfinite(r.predictions), axis=1)
+    return ErrorSums.of(r.predictions[valid], r.targets[valid]).metrics()
+
+
+STATIC_SCORED_S = 30.0
+"""Seconds at the end of a static run that are scored (the paper: 5 s of each static shape)."""
+
+
+def scored_mask(run: RunData) -> npt.NDArray[np.bool_]:
+    """The rows a run is scored on: valid ones, and for a static run only its last :data:`STATIC_SCORED_S`."""
+    mask = run.mask.copy()
+    if run.meta.get("kind") == "static" and run.times_s.size:
+        mask &= run.times_s >= run.times_s[-1] - STATIC_SCORED_S
+    return mask
+
+
 def evaluate(stepper: Stepper, runs: Sequence[RunData], *, name: str, source: str = "") -> EstimatorReport:
     """Step ``stepper`` through every run and score it; :class:`EvaluationError` for an empty split."""
     if not runs:
@@ -380,7 +402,7 @@ def evaluate(stepper: Stepper, runs: Sequence[RunData], *, name: str, source: st
     results = []
     for run in runs:
         predictions = predict(stepper, run)
-        mask = run.mask
+        mask = scored_mask(run)
         results.append(
             RunResult(
                 name=run.name,
@@ -603,7 +625,11 @@ def markdown(
     first = next(iter(reports.values()))
     n_rows = sum(int(r.mask.sum()) for r in first.runs)
     if dataset:
-        parts += [f"Data: {dataset}; {len(first.runs)} run(s), {n_rows} scored rows at 20 Hz.", ""]
+        parts += [
+            f"Data: {dataset}; {len(first.runs)} run(s), {n_rows} scored rows at 20 Hz; static runs scored on "
+            f"their last {STATIC_SCORED_S:.0f} s (the paper: 5 s of each held shape), full-run figures in eval.json.",
+            "",
+        ]
     estimator = reports.get("estimator")
     if estimator is not None:
         parts += [
@@ -661,6 +687,7 @@ def report_dict(report: EstimatorReport) -> dict[str, Any]:
                 "rows": int(r.mask.shape[0]),
                 "scored_rows": r.errors.rows,
                 "metrics": r.metrics(),
+                "full_run": _full_run_metrics(r),
             }
             for r in report.runs
         ],
