@@ -22,7 +22,7 @@ from bench.model.measure import marker_extents, motor_width_m
 from bench.model.shapes import SHAPES
 from bench.sim.robot import SimRobot
 
-VIEWS = {"oblique": (135.0, -25.0, 2.4), "top": (90.0, -89.0, 2.6)}
+VIEWS = {"oblique": (135.0, -25.0, 1.7), "top": (90.0, -89.0, 2.0)}
 """Camera azimuth (deg), elevation (deg), distance (m)."""
 
 
@@ -38,6 +38,8 @@ def render_shape(shape: str, out_dir: Path, *, detach_left: bool = False) -> lis
     extents = marker_extents(robot.model, robot.data)
     print(f"{name}: W {motor_width_m(robot.model, robot.data):.3f} m, marker extents {extents}", file=sys.stderr)
     paths = []
+    # The far ground plane's shadow map speckles at this resolution; the shapes read better without shadows.
+    robot.model.light_castshadow[:] = 0
     with mujoco.Renderer(robot.model, 480, 640) as renderer:
         centre = robot.marker_positions_m().mean(axis=0)
         for view, (azimuth, elevation, distance) in VIEWS.items():
