@@ -77,3 +77,9 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
     rover: [1.12, 1.12]        # m; (B) rover (W 0.50 m)
     intermediate: [0.8, 0.8]   # m; (D) intermediate saddle
     sphere: [0.63, 0.63]       # m; (C) sphere
+
+daemon:                        # goatd run: the estimator artefact, fault recovery
+  estimator: policy/goat_estimator.pt  # the estimator artefact (goatd train writes it); relative: from goatd's checkout
+  reboot_on_hardware_error: false  # true: reboot a motor reporting a hardware error; false: wheels stay stopped, error reported
+  reboot_interval_s: 10.0      # s; least time between automatic reboots of one motor
+  estimator_gap_s: 0.25        # s; estimator steps missed this long (bus/IMU fault) reset its hidden state first

@@ -23,6 +23,7 @@ import yaml
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.xsens.settings import ImuSettings
 from goatd.control.settings import ControlSettings
+from goatd.daemon import DaemonSettings
 from goatd.errors import ConfigError
 from goatd.schema import setting
 from goatd.zenoh_session import ZenohSettings
@@ -47,6 +48,7 @@ class Config:
     imu: ImuSettings = setting(ImuSettings, doc="the payload IMU")
     zenoh: ZenohSettings = setting(ZenohSettings, doc="the Zenoh session: telemetry out, commands in")
     control: ControlSettings = setting(ControlSettings, doc="the control loop: PID, width, limits, safety, shapes")
+    daemon: DaemonSettings = setting(DaemonSettings, doc="goatd run: the estimator artefact, fault recovery")
 
 
 T = TypeVar("T")

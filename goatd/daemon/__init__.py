@@ -1,0 +1,55 @@
+"""``goatd run``: the daemon. One asyncio process that turns sensors into wheel commands every tick.
+
+* :mod:`goatd.daemon.inputs` — live readings -> the ``goatd.sensors/1`` record -> the estimator's 21 inputs,
+  through the very functions the training pipeline uses on a robot log;
+* :mod:`goatd.daemon.loop` — the tick: the controller (estimator, width, PID, mixing, safety) and the
+  absolute-deadline scheduler that keeps bus I/O on its own thread;
+* :mod:`goatd.daemon.telemetry` — state / sensors / diag messages, command parsing, the Zenoh declarations;
+* :mod:`goatd.daemon.app` — bring-up, signals, teardown.
+
+This module holds only the ``daemon:`` config section, so that loading a config never imports torch or zenoh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from goatd.errors import GoatdError
+from goatd.schema import setting
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""Where a relative ``daemon.estimator`` path is looked up: the checkout (or install) goatd runs from."""
+
+
+class DaemonError(GoatdError):
+    """The daemon cannot start or go on (bring-up failed, the estimator does not fit the config)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonSettings:
+    estimator: str = setting(
+        "policy/goat_estimator.pt",
+        doc="the estimator artefact (goatd train writes it); relative paths are taken from goatd's checkout",
+    )
+    reboot_on_hardware_error: bool = setting(
+        False,
+        doc=(
+            "reboot a motor that reports a hardware error (at most once per reboot_interval_s); false: the wheels "
+            "stay stopped and the error is reported until a person looks"
+        ),
+    )
+    reboot_interval_s: float = setting(
+        10.0, unit="s", doc="least time between automatic reboots of one motor", ge=1.0, le=3600.0
+    )
+    estimator_gap_s: float = setting(
+        0.25,
+        unit="s",
+        doc="estimator steps missed this long (bus or IMU fault) reset its hidden state before the next step",
+        ge=0.0,
+        le=10.0,
+    )
+
+    def estimator_path(self) -> Path:
+        path = Path(self.estimator).expanduser()
+        return path if path.is_absolute() else REPO_ROOT / path

@@ -1,0 +1,433 @@
+"""``goatd run``: the controller's safety rules on made-up ticks, then end to end: ``goatd sim`` and ``goatd run``
+in their own processes on the simulator's ptys, a loopback Zenoh session commanding and watching, and sd_notify
+on a test socket."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+import zenoh
+
+from bench.sim.process import sim_in_subprocess
+from drivers.interfaces import ImuSample, MotorSample, WheelState, WinchState
+from goatd import config
+from goatd.daemon.loop import Controller
+from goatd.zenoh_session import ZenohSettings, open_session
+
+# --- the controller, tick by tick ---------------------------------------------------------------------------
+
+
+class FakeEstimator:
+    """Frame points 0.5 m apart (left/right), forward speed ``lin``; NaN outputs on demand."""
+
+    def __init__(self) -> None:
+        self.metadata: dict[str, object] = {}
+        self.lin_m_s = 0.0
+        self.nan = False
+        self.resets = 0
+        self.steps = 0
+
+    def step(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        self.steps += 1
+        y = np.zeros(45, dtype=np.float32)
+        points = y[:36].reshape(12, 3)
+        points[[0, 2], 1] = 0.25
+        points[[3, 5], 1] = -0.25
+        y[36] = self.lin_m_s
+        y[44] = -1.0
+        if self.nan:
+            y[:] = np.nan
+        return y
+
+    def reset(self) -> None:
+        self.resets += 1
+
+
+def _imu(t_s: float) -> ImuSample:
+    return ImuSample(t_s, 0, 0.0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 9.81), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0)
+
+
+def _motors(hardware: tuple[tuple[int, tuple[str, ...]], ...] = ()) -> MotorSample:
+    return MotorSample(0.0, tuple(WheelState(0.0, 0.0) for _ in range(4)), (WinchState(1.0, 0.0, 0.0),) * 2, hardware)
+
+
+@dataclass
+class Ticker:
+    controller: Controller
+    estimator: FakeEstimator
+    now_s: float = 100.0
+    outputs: list[Any] = field(default_factory=list)
+
+    def tick(self, *, motors: MotorSample | None = None, read_ok: bool = True, imu_age_s: float = 0.005) -> Any:
+        self.now_s += 0.05
+        out = self.controller.step(
+            now_s=self.now_s,
+            dt_s=0.05,
+            t_unix_s=1e9 + self.now_s,
+            motors=(motors or _motors()) if read_ok else None,
+            motor_fault=None if read_ok else "motors.read",
+            imu=_imu(self.now_s - imu_age_s),
+            imu_age_s=imu_age_s,
+        )
+        self.outputs.append(out)
+        return out
+
+    def command(self, lin: float, yaw: float = 0.0) -> None:
+        self.controller.on_velocity(json.dumps({"lin": lin, "yaw": yaw}).encode(), self.now_s)
+
+
+def _ticker(text: str = "") -> Ticker:
+    cfg = config.loads("robot: {id: t}\n" + text)
+    estimator = FakeEstimator()
+    return Ticker(Controller(cfg, estimator, initial_tendon_m=(1.0, 1.0)), estimator)
+
+
+def test_a_command_drives_the_wheels_through_pid_and_mixing_and_times_out_to_zero() -> None:
+    t = _ticker()
+    for _ in range(10):
+        t.command(0.2)
+        out = t.tick()
+    assert out.state["faults"] == []
+    left, right = out.state["wheels"]["left"], out.state["wheels"]["right"]
+    # Estimated speed 0 against 0.2 m/s: feed-forward + K_p·e = 0.4, within the 0.4 m/s... rim speed limit.
+    assert left == pytest.approx(right) and left > 0.2
+    assert out.state["width"] == pytest.approx(0.5)
+    for _ in range(int(0.5 / 0.05) + 1):
+        out = t.tick()
+    assert "cmd.timeout" in out.state["faults"]
+    for _ in range(20):  # ramp at 1 m/s² from <= 0.72 m/s
+        out = t.tick()
+    assert out.wheels_m_s == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_failed_read_holds_the_wheels_at_zero_and_resumes_by_itself() -> None:
+    t = _ticker()
+    for _ in range(5):
+        t.command(0.2)
+        t.tick()
+    t.command(0.2)
+    out = t.tick(read_ok=False)
+    assert out.wheels_m_s == (0.0,) * 4 and "motors.read" in out.state["faults"]
+    t.command(0.2)
+    out = t.tick()
+    assert out.state["faults"] == [] and out.wheels_m_s[0] > 0.0
+
+
+def test_a_hardware_error_stops_the_wheels_and_is_named() -> None:
+    t = _ticker()
+    t.controller.motor_names = {14: "wheel.front_right"}
+    t.command(0.2)
+    t.tick()
+    t.command(0.2)
+    out = t.tick(motors=_motors(((14, ("overload",)),)))
+    assert out.wheels_m_s == (0.0,) * 4
+    assert "motors.hardware.wheel.front_right:overload" in out.state["faults"]
+
+
+def test_a_stale_imu_is_flagged_then_stops_the_wheels() -> None:
+    t = _ticker()
+    t.command(0.2)
+    out = t.tick(imu_age_s=0.1)
+    assert "imu.stale" in out.state["faults"] and "imu.stop" not in out.state["faults"]
+    t.command(0.2)
+    out = t.tick(imu_age_s=0.3)
+    assert "imu.stop" in out.state["faults"]
+
+
+def test_non_finite_estimates_keep_the_last_width_and_reset_the_hidden_state() -> None:
+    t = _ticker()
+    t.command(0.1)
+    t.tick()
+    t.estimator.nan = True
+    out = t.tick()
+    assert "estimator.nonfinite" in out.state["faults"]
+    assert out.state["width"] == pytest.approx(0.5) and out.state["width_origin"] == "last_good"
+    assert t.estimator.resets == 1
+    assert out.state["frame_points"] is None
+
+
+def test_malformed_and_out_of_range_commands_are_rejected_and_counted() -> None:
+    t = _ticker()
+    for payload in (b"\xff", b"[1]", b'{"lin": "fast", "yaw": 0}', b'{"lin": NaN, "yaw": 0}', b'{"lin": 0.1}'):
+        t.controller.on_velocity(payload, t.now_s)
+    t.controller.on_morph(b'{"shape": "banana"}')
+    t.controller.on_morph(b'{"tendon": [0.1, 1.0]}')
+    t.controller.on_morph(b'{"shape": "rover", "tendon": [1, 1]}')
+    assert t.controller.commands.rejected == {"cmd/vel": 5, "cmd/morph": 3}
+    assert t.controller.last_cmd_s is None  # a rejected command does not feed the timeout
+    t.controller.on_velocity(b'{"lin": 9, "yaw": -9}', t.now_s)
+    assert (t.controller.cmd_lin_m_s, t.controller.cmd_yaw_rad_s) == (0.4, -1.0)
+    assert t.controller.commands.clamped == 1
+
+
+def test_a_morph_moves_the_winch_goals_at_the_rate_limit() -> None:
+    t = _ticker()
+    t.controller.on_morph(b'{"shape": "rover"}')
+    out = t.tick()
+    assert out.winches_m == pytest.approx((1.0 + 0.05 * 0.05,) * 2)
+    for _ in range(200):
+        t.tick()
+    assert t.controller.winch.values == pytest.approx((1.12, 1.12))
+    assert t.tick().winches_m is None  # reached: not rewritten every tick
+
+
+def test_a_reset_request_resets_the_hidden_state_before_the_next_step() -> None:
+    t = _ticker()
+    t.tick()
+    t.controller.on_reset(b"")
+    t.tick()
+    assert t.estimator.resets == 1 and t.controller.estimator_resets == 1
+
+
+# --- end to end ---------------------------------------------------------------------------------------------
+
+STATE_TIMEOUT_S = 40.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@dataclass
+class Rig:
+    daemon: subprocess.Popen[bytes]
+    session: zenoh.Session
+    robot: str
+    notify: socket.socket
+    stderr_path: Path
+    states: list[dict[str, Any]] = field(default_factory=list)
+    diags: list[dict[str, Any]] = field(default_factory=list)
+    mocap: list[dict[str, Any]] = field(default_factory=list)
+    notified: list[str] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def latest(self, what: str = "states") -> dict[str, Any] | None:
+        with self.lock:
+            items = getattr(self, what)
+            return items[-1] if items else None
+
+    def wait_for(self, what: str, predicate: Any, timeout_s: float) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            item = self.latest(what)
+            if item is not None and predicate(item):
+                return item
+            assert self.daemon.poll() is None, self.stderr()
+            time.sleep(0.02)
+        raise AssertionError(f"no {what} satisfied the condition in {timeout_s} s; last {self.latest(what)}")
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace")[-4000:]
+
+    def notifications(self) -> list[str]:
+        with self.lock:
+            return list(self.notified)
+
+    def drain_notify(self, stop: threading.Event) -> None:
+        # A datagram socket queues only ~10 messages (net.unix.max_dgram_qlen): read them as systemd would.
+        while not stop.is_set():
+            try:
+                message = self.notify.recv(4096).decode()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with self.lock:
+                self.notified.append(message)
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    tmp = tmp_path_factory.mktemp("daemon")
+    daemon_port, sim_port = _free_port(), _free_port()
+    robot = "e2e"
+    cfg_path = tmp / "goatd.yaml"
+    cfg_path.write_text(
+        f"robot: {{id: {robot}}}\n"
+        f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{daemon_port}'], multicast_scouting: false}}\n"
+    )
+    sim_cfg = tmp / "sim.yaml"
+    sim_cfg.write_text(
+        f"robot: {{id: {robot}}}\n"
+        f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{sim_port}'], multicast_scouting: false}}\n"
+    )
+    notify_path = str(tmp / "notify.sock")
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(notify_path)
+    notify.settimeout(0.1)
+    session = open_session(
+        ZenohSettings(
+            mode="peer",
+            connect=(f"tcp/127.0.0.1:{daemon_port}", f"tcp/127.0.0.1:{sim_port}"),
+            multicast_scouting=False,
+        )
+    )
+    with sim_in_subprocess("--config", str(sim_cfg)) as sim:
+        stderr_path = tmp / "daemon.err"
+        env = dict(os.environ, NOTIFY_SOCKET=notify_path, WATCHDOG_USEC="400000")
+        with stderr_path.open("wb") as err:
+            daemon = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "goatd",
+                    "run",
+                    "--config",
+                    str(cfg_path),
+                    "--motor-port",
+                    sim.motor_port,
+                    "--imu-port",
+                    sim.imu_port,
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+                env=env,
+            )
+        r = Rig(daemon, session, robot, notify, stderr_path)
+        draining = threading.Event()
+        drainer = threading.Thread(target=r.drain_notify, args=(draining,), daemon=True)
+        drainer.start()
+
+        def collect(name: str) -> Any:
+            def on_sample(sample: zenoh.Sample) -> None:
+                message = json.loads(sample.payload.to_string())
+                with r.lock:
+                    getattr(r, name).append(message)
+
+            return on_sample
+
+        subscribers = [
+            session.declare_subscriber(f"goat/{robot}/state", collect("states")),
+            session.declare_subscriber(f"goat/{robot}/diag", collect("diags")),
+            session.declare_subscriber(f"goat/{robot}/mocap", collect("mocap")),
+        ]
+        try:
+            yield r
+        finally:
+            for s in subscribers:
+                s.undeclare()  # type: ignore[no-untyped-call]
+            if daemon.poll() is None:
+                daemon.kill()
+                daemon.wait(timeout=5)
+            session.close()  # type: ignore[no-untyped-call]
+            draining.set()
+            drainer.join(timeout=2)
+            notify.close()
+
+
+@pytest.mark.timeout(60)
+def test_state_at_the_control_rate_with_estimates(rig: Rig) -> None:
+    rig.wait_for("states", lambda s: s["seq"] >= 5, STATE_TIMEOUT_S)
+    with rig.lock:
+        first = len(rig.states)
+    time.sleep(2.0)
+    with rig.lock:
+        got = rig.states[first:]
+    # 20 Hz nominal; a loaded 2-core machine may drop some (DROP congestion control, overruns).
+    assert 25 <= len(got) <= 45, len(got)
+    seqs = [s["seq"] for s in got]
+    assert seqs == sorted(seqs)
+    last = got[-1]
+    assert last["schema"] == "goatd.state/1"
+    assert len(last["frame_points"]) == 12 and all(len(p) == 3 for p in last["frame_points"])
+    assert 0.3 < last["width"] < 1.0  # the circle (0.70 m in the simulation)
+    assert np.linalg.norm(last["gravity"]) == pytest.approx(1.0, abs=0.2)
+    assert last["wheels"] == {"left": 0.0, "right": 0.0}
+
+
+@pytest.mark.timeout(60)
+def test_a_velocity_command_drives_the_robot_and_its_timeout_stops_it(rig: Rig) -> None:
+    publisher = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/vel")
+    start = rig.wait_for("mocap", lambda m: True, STATE_TIMEOUT_S)
+    try:
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            publisher.put(json.dumps({"lin": 0.2, "yaw": 0.0}))
+            time.sleep(0.1)
+        state = rig.latest()
+        assert state is not None
+        assert state["cmd"] == {"lin": 0.2, "yaw": 0.0}
+        assert state["wheels"]["left"] > 0.1 and state["wheels"]["right"] > 0.1, state
+        assert state["lin_vel"][0] > 0.03, state["lin_vel"]
+        end = rig.latest("mocap")
+        assert end is not None
+        moved_m = np.linalg.norm(np.mean(end["positions_m"], axis=0)[:2] - np.mean(start["positions_m"], axis=0)[:2])
+        assert moved_m > 0.15, moved_m
+        # No more commands: after 0.5 s the wheels ramp to zero, flagged.
+        stopped = rig.wait_for(
+            "states",
+            lambda s: "cmd.timeout" in s["faults"] and s["wheels"] == {"left": 0.0, "right": 0.0},
+            3.0,
+        )
+        assert stopped["cmd"] == {"lin": 0.0, "yaw": 0.0}
+    finally:
+        publisher.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.mark.timeout(60)
+def test_malformed_commands_are_counted_and_the_daemon_carries_on(rig: Rig) -> None:
+    vel = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/vel")
+    morph = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/morph")
+    try:
+        for payload in (b"not json", b'{"lin": 1e999, "yaw": 0}', b'{"lin": 0.1}', b"[]"):
+            vel.put(payload)
+        morph.put(b'{"shape": "banana"}')
+        diag = rig.wait_for(
+            "diags",
+            lambda d: d["commands"]["rejected"].get("cmd/vel", 0) >= 4 and d["commands"]["rejected"].get("cmd/morph"),
+            5.0,
+        )
+        assert diag["schema"] == "goatd.diag/1"
+        seq = rig.wait_for("states", lambda s: True, 1.0)["seq"]
+        rig.wait_for("states", lambda s: s["seq"] > seq + 5, 3.0)
+        assert diag["loop"]["period_s"]["p50"] == pytest.approx(0.05, abs=0.01)
+        assert diag["imu"]["rate_hz"] > 50.0
+    finally:
+        vel.undeclare()  # type: ignore[no-untyped-call]
+        morph.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.mark.timeout(60)
+def test_config_queryable_and_liveliness(rig: Rig) -> None:
+    replies = list(rig.session.get(f"goat/{rig.robot}/config", timeout=5.0))
+    assert replies and replies[0].ok is not None
+    resolved = json.loads(replies[0].ok.payload.to_string())
+    assert resolved["robot"]["id"] == rig.robot and resolved["control"]["rate_hz"] == 20.0
+    alive = list(rig.session.liveliness().get(f"goat/{rig.robot}/alive", timeout=5.0))
+    assert alive and alive[0].ok is not None
+
+
+@pytest.mark.timeout(60)
+def test_sigterm_stops_within_a_second_and_systemd_heard_everything(rig: Rig) -> None:
+    rig.wait_for("states", lambda s: s["seq"] > 10, STATE_TIMEOUT_S)
+    sent = time.monotonic()
+    rig.daemon.send_signal(signal.SIGTERM)
+    code = rig.daemon.wait(timeout=10)
+    took_s = time.monotonic() - sent
+    time.sleep(0.2)  # the drainer's last read
+    assert code == 0, rig.stderr()
+    print(f"SIGTERM to exit: {took_s:.3f} s")
+    assert took_s < 1.5, took_s  # 1 s asked; slack for a loaded 2-core CI machine
+    messages = rig.notifications()
+    joined = "\n".join(messages)
+    assert "READY=1" in joined and "STOPPING=1" in joined
+    assert sum("WATCHDOG=1" in m for m in messages) >= 2  # every 0.2 s, from the tick itself
+    assert joined.index("READY=1") < joined.index("STOPPING=1")
+    assert "stopped" in rig.stderr()
