@@ -87,7 +87,8 @@ class CommandCounters:
 @dataclass(frozen=True, slots=True)
 class TickOutput:
     wheels_m_s: tuple[float, float, float, float]
-    """Goals to write now, WHEELS order (None never: a tick always writes the wheels when the bus is free)."""
+    """Goals to write now, WHEELS order, m/s (written every tick the bus thread is free: that also feeds the
+    motors' Bus Watchdog)."""
     winches_m: tuple[float, float] | None
     """Winch goals to write now, or None when unchanged."""
     state: dict[str, Any]

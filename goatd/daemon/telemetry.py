@@ -9,6 +9,17 @@ Keys, all under ``goat/<robot.id>/``:
   ``cmd/reset`` (any payload: reset the estimator's hidden state): subscribed;
 * ``alive``: a liveliness token; ``config``: a queryable answering the resolved config as JSON.
 
+``state`` fields: ``seq`` (one per tick), ``t`` (Unix s), ``frame_points`` (12 × [x, y, z] m, compliance-centric
+frame), ``lin_vel`` ([3] m/s), ``ang_vel`` ([3] rad/s), ``gravity`` ([3] unit) — all four null on a tick without
+an estimate —, ``width`` (m, what mixing used) and ``width_origin`` (estimated / fixed / last_good / fallback),
+``cmd`` {"lin" m/s, "yaw" rad/s} (the clamped command in effect; zero after a timeout), ``pid`` {"lin", "yaw"}
+(what the PID adds to the feed-forward, û − v̂), ``wheels`` {"left", "right"} (rim speed goals, m/s), ``winches``
+{"target", "goal"} ([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout,
+imu.stale, imu.stop, motors.read, motors.timeout, motors.busy, motors.hardware.<role>:<bits>,
+estimator.nonfinite, estimator.width, estimator.inputs). ``diag``: loop period / lateness / per-stage times
+(p50, p99, max of recent ticks, s), overruns and skipped deadlines, bus counters and motor health, IMU rate and
+link errors, estimator resets, command counts (received, rejected, clamped), fault tick counts, sd_notify.
+
 Zenoh runs callbacks on its own threads. A command callback only copies the payload and hands it to the event
 loop with ``call_soon_threadsafe``; parsing, validation and counting happen on the loop, so there is never a
 lock between zenoh's threads and the tick.
