@@ -23,6 +23,7 @@ TIMING_COUPLED = frozenset(
         "test_probe_motors.py",
         "test_demo.py",
         "test_sim_bridge.py",
+        "test_daemon_run.py",
     }
 )
 RERUNS = 2
