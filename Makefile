@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench data train train-ablation eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench data train train-ablation eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,10 +23,15 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-# The timing-sensitive suite runs alone; the long physics runs then share every core among themselves.
+# The timing-sensitive suite runs alone; the long physics runs then share every core among themselves, for
+# three simulated minutes of every scenario (about 4 minutes on 2 cores). make test-long runs the full ten.
 test: lint typecheck
 	$(BIN)/python -m pytest -q -m "not long"
-	$(BIN)/python -m pytest -q -m long -n auto
+	GOATD_STABILITY_S=180 $(BIN)/python -m pytest -q -m long -n auto
+
+# Every scenario for ten simulated minutes (issue 3's stability criterion): about 13 minutes on 2 cores.
+test-long: $(STAMP)
+	GOATD_STABILITY_S=600 $(BIN)/python -m pytest -q -m long -n auto
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

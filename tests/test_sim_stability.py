@@ -1,7 +1,8 @@
 """Every scenario stays physical for ten simulated minutes: no NaN, no explosion, the frame in one piece, the
 payload inside it. The long runs are marked ``long`` and run on their own, on every core (``make test``).
 
-``GOATD_STABILITY_S`` shortens them for a quick local check; CI runs the full 600 s.
+``GOATD_STABILITY_S`` sets the simulated time: 600 s by default and in ``make test-long``; ``make test`` (CI) runs
+180 s of each, which keeps the suite within its time on a 2-core machine.
 """
 
 from __future__ import annotations
