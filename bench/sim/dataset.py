@@ -188,9 +188,12 @@ def generate_run(
                     )
                     seq += 1
             robot.advance(SLICE_S)
-            readings = robot.readings()
-            imu_t = robot.t_s - t0_sim
-            imu_sample = as_float32(noisy_imu(readings.imu, rng, imu_noise, bias, burst.factor(robot.t_s)))
+            if (k + 1) % per_tick == 0:
+                # Only the sample just before a control tick is ever logged (the MTi's 100 Hz stream is read at
+                # 20 Hz), so only that one is made: the physics is the cost, not this.
+                imu_t = robot.t_s - t0_sim
+                imu = robot.readings().imu
+                imu_sample = as_float32(noisy_imu(imu, rng, imu_noise, bias, burst.factor(robot.t_s)))
             markers[k] = robot.marker_positions_m()
         # The footer on the robot's clock too, so that a seed always gives the same bytes.
         writer.close(t=robot_epoch + log_end * SLICE_S)
