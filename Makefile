@@ -52,7 +52,7 @@ train-ablation: $(STAMP)
 
 # Table I on the held-out split: the estimator, the ablation and the classical baseline, with plots.
 eval: $(STAMP)
-	$(BIN)/goatd eval --model policy/goat_estimator.pt --ablation policy/goat_estimator_ungated.pt --data data/sim --out reports/eval
+	$(BIN)/goatd eval --model policy/goat_estimator.pt --ablation policy/goat_estimator_ungated.pt --data data/sim --out reports/eval --embed-metrics
 
 # The simulated robot alone, in real time on two pseudo-terminals, for a daemon or goatd probe to open.
 sim: $(STAMP)

@@ -211,13 +211,7 @@ def load(path: str | os.PathLike[str], *, threads: int | None = 1) -> LoadedEsti
         raise ArtefactError(f"{name}: no estimator file there")
     if threads is not None:
         torch.set_num_threads(threads)
-    extra: dict[str, Any] = {META_ENTRY: ""}
-    try:
-        with _torchscript_deprecation_silenced():
-            module = _jit_load(name, map_location="cpu", _extra_files=extra)
-    except RuntimeError as e:
-        raise ArtefactError(f"{name}: not a readable TorchScript file ({str(e).splitlines()[0]})") from e
-    metadata = _read_metadata(name, extra[META_ENTRY])
+    module, metadata = _open(name)
     module.eval()
     for parameter in module.parameters():
         parameter.requires_grad_(False)
@@ -238,19 +232,25 @@ def update_metadata(path: str | os.PathLike[str], updates: Mapping[str, object])
     clash = RESERVED_KEYS & set(updates)
     if clash:
         raise ValueError(f"metadata keys reserved for the artefact format: {sorted(clash)}")
-    extra: dict[str, Any] = {META_ENTRY: ""}
-    try:
-        with _torchscript_deprecation_silenced():
-            module = _jit_load(name, map_location="cpu", _extra_files=extra)
-    except RuntimeError as e:
-        raise ArtefactError(f"{name}: not a readable TorchScript file ({str(e).splitlines()[0]})") from e
-    metadata = _read_metadata(name, extra[META_ENTRY]) | dict(updates)
+    module, metadata = _open(name)
+    metadata |= dict(updates)
     try:
         meta_json = json.dumps(metadata, indent=1, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise ValueError(f"metadata is not plain JSON: {e}") from e
     _save_atomically(module, Path(name), meta_json)
     return cast(dict[str, object], json.loads(meta_json))
+
+
+def _open(name: str) -> tuple[torch.jit.ScriptModule, dict[str, object]]:
+    """The file's TorchScript module and its validated metadata."""
+    extra: dict[str, Any] = {META_ENTRY: ""}
+    try:
+        with _torchscript_deprecation_silenced():
+            module = _jit_load(name, map_location="cpu", _extra_files=extra)
+    except RuntimeError as e:
+        raise ArtefactError(f"{name}: not a readable TorchScript file ({str(e).splitlines()[0]})") from e
+    return module, _read_metadata(name, extra[META_ENTRY])
 
 
 def _read_metadata(name: str, raw: bytes | str) -> dict[str, object]:
