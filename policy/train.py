@@ -268,7 +268,7 @@ def train(
                 optimiser.step()
                 h = h.detach()
                 weight = float(mask[:, window].sum())
-                total, rows = total + float(loss) * weight, rows + weight
+                total, rows = total + float(loss.detach()) * weight, rows + weight
             if progress is not None:
                 progress(_bar(epoch, s.epochs, i + 1, len(batches), total / max(rows, 1.0)))
         model.eval()
