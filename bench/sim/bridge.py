@@ -17,7 +17,7 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -29,7 +29,8 @@ from bench.sim.motors import SimMotorPlant
 from bench.sim.play import Driver, Player
 from bench.sim.robot import PlantReadings, SimRobot
 from bench.sim.scenario import Drive, Fault, Scenario
-from bench.sim.sensors import ImuBias, ImuNoise, NoiseBurst, noisy_imu
+from bench.sim.sensors import ImuBias, ImuNoise, MotorNoise, NoiseBurst, noisy_imu, noisy_present
+from drivers.fake.motor_plant import MotorPresent
 from drivers.fake.mti import FakeMti, ImuTruth
 from drivers.fake.xm430 import FakeXM430Bus
 from goatd.config import Config
@@ -127,6 +128,7 @@ class Bridge:
         self._bias = ImuBias.draw(noise, rng)
         self._burst = NoiseBurst()
         self._burst_rng = np.random.default_rng(seed + 1)
+        self._current_rng = np.random.default_rng(seed + 4)
         self._truth_rng = np.random.default_rng(seed + 3)
         self._now_s = self.robot.t_s
         self._imu = self._truth(self.robot.readings())
@@ -223,7 +225,7 @@ class Bridge:
         self.plant.apply(self.robot)
         self.robot.advance(self.slice_s)
         readings = self.robot.readings()
-        self.plant.publish(readings)
+        self.plant.publish(readings, self._motor_noise)
         self._imu = self._truth(readings)
         self._now_s = self.robot.t_s
         if self._mocap is not None:
@@ -231,6 +233,10 @@ class Bridge:
                 frame = self._mocap_frame // self._mocap_every
                 self._mocap(time.time(), frame, self.robot.marker_positions_m())
             self._mocap_frame += 1
+
+    def _motor_noise(self, present: Mapping[int, MotorPresent]) -> dict[int, MotorPresent]:
+        """The current sense's noise, as the dataset generator adds it (the emulator quantises the rest)."""
+        return noisy_present(present, self._current_rng, MotorNoise(), self._burst.factor(self._now_s))
 
     # --- IMU -----------------------------------------------------------------------------------------------
     def _truth(self, readings: PlantReadings) -> ImuTruth:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from bench.model.mjcf import WHEELS as MODEL_WHEELS
@@ -114,9 +114,13 @@ class SimMotorPlant(MotorPlant):
         return {i: present[i] for i in commands if i in present}
 
     # --- physics side --------------------------------------------------------------------------------------
-    def publish(self, readings: PlantReadings) -> None:
-        """Make ``readings`` what the emulated motors report from now on."""
-        present = self.present(readings)
+    def publish(
+        self,
+        readings: PlantReadings,
+        noise: Callable[[Mapping[int, MotorPresent]], Mapping[int, MotorPresent]] | None = None,
+    ) -> None:
+        """Make ``readings`` what the emulated motors report from now on, through ``noise`` if given."""
+        present = dict(self.present(readings) if noise is None else noise(self.present(readings)))
         with self._lock:
             self._present = present
 
