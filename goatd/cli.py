@@ -26,6 +26,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("sim",), "sim", "the simulated robot in real time behind emulated motors and IMU on pseudo-terminals"),
     (("data",), "data", "generate simulated robot logs and motion-capture files for training and testing"),
     (("train",), "train", "train the belief-encoder estimator on a dataset and export its artefact"),
+    (("record",), "record", "write the robot's Zenoh topics (state, sensors, diag, commands, mocap) to a robot log"),
     (("run",), "run", "the daemon: sensors to wheel commands every tick, telemetry and commands on Zenoh"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),
     (("eval",), "eval", "score the estimator, the classical baseline and the ablation in the paper's Table I"),

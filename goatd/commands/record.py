@@ -1,0 +1,106 @@
+"""``goatd record``: everything the robot publishes on Zenoh, written as a robot log for the training pipeline.
+
+Subscribes ``goat/<robot.id>/<topic>`` for each of ``--topics`` (default: the daemon's state, sensors and diag,
+the commands cmd/vel, cmd/morph and cmd/reset, and the bench's mocap) and writes each message as a record of a
+robot log (goatd/formats/robot_log.py): ``t`` is the message's own ``"t"`` when it has a finite one, else the
+receive time. A message that is not a JSON object, or a "sensors" message that is not ``goatd.sensors/1``, is
+counted as dropped for its topic with a warning on stderr; so is a message the writer could not keep up with.
+Once subscribed it says so on stderr (``goatd record: recording ...``). SIGTERM, SIGINT or ``--seconds`` ends
+it: the footer is written, and the last stdout line is a JSON summary: records and drops per topic, the path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Final
+
+# Here rather than in goatd.recorder, which imports zenoh and numpy: building the parser must not.
+DEFAULT_TOPICS: Final = ("state", "sensors", "diag", "cmd/vel", "cmd/morph", "cmd/reset", "mocap")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    # Both are needed, but checked in run(): tests/test_cli.py parses every command with no arguments.
+    parser.add_argument("--config", help="config file: robot id and the zenoh section (required)")
+    parser.add_argument("--out", help="robot log to write, .gz for gzip-compressed (required)")
+    parser.add_argument("--seconds", type=float, help="stop after this many seconds (default: SIGINT or SIGTERM)")
+    parser.add_argument(
+        "--topics",
+        default=",".join(DEFAULT_TOPICS),
+        help=f"comma-separated key suffixes under goat/<robot.id>/ (default: {','.join(DEFAULT_TOPICS)})",
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bench.sim.mix import git_revision
+    from goatd import config
+    from goatd.formats.robot_log import RobotLogWriter
+    from goatd.recorder import Recorder, RecordError, parse_topics
+    from goatd.zenoh_session import open_session
+
+    if args.config is None or args.out is None:
+        print("goatd record: --config and --out are required", file=sys.stderr)
+        return 2
+    cfg = config.load(args.config)
+    try:
+        topics = parse_topics(args.topics)
+    except RecordError as exc:
+        print(f"goatd record: --topics: {exc}", file=sys.stderr)
+        return 2  # bad input, as for argparse's usage errors
+    if args.seconds is not None and not args.seconds > 0.0:
+        print("goatd record: --seconds must be > 0", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    # Checked before the session opens so that the refusal is quick; the writer's exclusive open still closes
+    # the race with another process creating the file meanwhile.
+    if out.exists() and not args.overwrite:
+        print(f"goatd record: {out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    meta = {"config": config.to_dict(cfg), "topics": list(topics), "recorder_revision": git_revision()}
+    # The session first: if it cannot open, no empty log is left behind to block the next try.
+    session = open_session(cfg.zenoh)
+    try:
+        try:
+            writer = RobotLogWriter(
+                out, robot_id=cfg.robot.id, source="goatd record", meta=meta, overwrite=args.overwrite
+            )
+        except FileExistsError:
+            print(f"goatd record: {out} exists; pass --overwrite to replace it", file=sys.stderr)
+            return 2
+        except OSError as exc:
+            print(f"goatd record: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        recorder = Recorder(session, cfg.robot.id, topics, writer)
+        try:
+            recorder.start()
+            keys = ", ".join(f"goat/{cfg.robot.id}/{t}" for t in topics)
+            print(f"goatd record: recording {keys} to {out}", file=sys.stderr, flush=True)
+            # Wake now and then to notice a writer thread that failed (a full disk) instead of recording nothing.
+            deadline = None if args.seconds is None else time.monotonic() + args.seconds
+            while recorder.alive():
+                left = 0.2 if deadline is None else min(0.2, deadline - time.monotonic())
+                if left <= 0.0 or stop.wait(left):
+                    break
+        finally:
+            recorder.stop()
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    print(json.dumps(recorder.summary(), sort_keys=True), flush=True)
+    return 0
