@@ -24,6 +24,8 @@ TIMING_COUPLED = frozenset(
         "test_demo.py",
         "test_sim_bridge.py",
         "test_daemon_run.py",
+        "test_record.py",
+        "test_sub.py",
     }
 )
 RERUNS = 2
