@@ -241,8 +241,11 @@ def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: P
     assert "rejected fault" in err and "fault injected" in err
     take = read_motive_csv(csv_path)
     assert take.positions_m.shape[1:] == (16, 3)
-    assert take.frame_rate_hz == 100.0
-    assert len(take.times_s) == json.loads(lines[-1])["stats"]["mocap_frames"]
+    stats = json.loads(lines[-1])["stats"]
+    assert take.frame_rate_hz == 125.0
+    assert len(take.times_s) == stats["mocap_frames"]
+    # The take's clock is the simulation's: its length is the simulated time, frame by frame at the stated rate.
+    assert take.times_s[-1] == pytest.approx(stats["simulated_s"], abs=0.02)
     assert np.nanmax(np.abs(take.positions_m)) < 3.0
 
 

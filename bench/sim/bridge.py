@@ -43,6 +43,14 @@ RESYNC_AFTER_S = 0.5
 real time from now; each such jump is counted."""
 _NO_NOISE = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0)
 
+
+def mocap_rate_hz(requested_hz: float, slice_s: float = SLICE_S) -> float:
+    """The frame rate the bridge can keep nearest ``requested_hz``: one frame every whole number of slices (4 ms
+    slices give 250, 125, 83.3, 62.5 ... Hz). Frames are stamped and counted at this rate, never the request."""
+    every = max(1, round(1.0 / (requested_hz * slice_s)))
+    return 1.0 / (every * slice_s)
+
+
 MocapSink = Callable[[float, int, NDArray[np.float64]], None]
 """Called with (Unix time s, frame number, marker positions (16, 3) m in the world) at the mocap rate."""
 
@@ -104,7 +112,7 @@ class Bridge:
         seed: int = 0,
         params: GoatParams = DEFAULT,
         slice_s: float = SLICE_S,
-        mocap_rate_hz: float = 100.0,
+        mocap_rate_hz: float = 125.0,
         mocap: MocapSink | None = None,
         driver: Driver | None = None,
         imu_noise: ImuNoise | None = None,
@@ -147,6 +155,7 @@ class Bridge:
         self.player = Player(self.robot, timeline, self.driver, self._burst)
         self._mocap = mocap
         self._mocap_every = max(1, round(1.0 / (mocap_rate_hz * slice_s)))
+        self.mocap_rate_hz = 1.0 / (self._mocap_every * slice_s)
         self._mocap_frame = 0
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
         self.stats = RealTimeStats()

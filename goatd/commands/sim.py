@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.sim import scenario as scenarios
-    from bench.sim.bridge import Bridge
+    from bench.sim.bridge import Bridge, mocap_rate_hz
     from bench.sim.forward import ZenohDriver
     from bench.sim.mocap import Fanout, MocapPublisher, MocapRecorder
     from goatd import config
@@ -53,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
     if not 1.0 <= args.mocap_rate <= 1000.0:
         print("goatd sim: --mocap-rate must be within 1..1000 Hz", file=sys.stderr)
         return 2
+    rate_hz = mocap_rate_hz(args.mocap_rate)
+    if abs(rate_hz - args.mocap_rate) > 1e-6:
+        print(f"goatd sim: mocap at {rate_hz:.4g} Hz, the nearest whole number of physics slices", file=sys.stderr)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -64,16 +67,16 @@ def run(args: argparse.Namespace) -> int:
 
     session = None if args.no_zenoh else open_session(cfg.zenoh)
     publisher = driver = subscriber = None
-    recorder = MocapRecorder(args.mocap_rate) if args.record_mocap else None
+    recorder = MocapRecorder(rate_hz) if args.record_mocap else None
     try:
         if session is not None:
-            publisher = MocapPublisher(session, cfg.robot.id, args.mocap_rate)
+            publisher = MocapPublisher(session, cfg.robot.id, rate_hz)
             driver = ZenohDriver(session, cfg.robot.id) if scenario is not None else None
         bridge = Bridge(
             cfg,
             scenario=scenario,
             seed=args.seed,
-            mocap_rate_hz=args.mocap_rate,
+            mocap_rate_hz=rate_hz,
             mocap=Fanout([publisher, recorder]),
             driver=driver,
         )
