@@ -321,6 +321,12 @@ class DynamixelBus(MotorBus):
             for motor_id in self.motor_ids:
                 status = self._read(motor_id, "hardware_error_status")
                 if status:
+                    # A late reply to an earlier one-byte read (the firmware version, 46 = 0x2E) has the same
+                    # length and cannot be told apart; a real hardware error stays set until a reboot, so it
+                    # must read the same again after the line has been resynchronised.
+                    self._link.suspect_late_reply()
+                    status = self._read(motor_id, "hardware_error_status")
+                if status:
                     raise MotorHardwareError(motor_id, status, hardware_error_names(status))
         finally:
             self._watchdog_may_have_tripped = True

@@ -305,6 +305,10 @@ class MotorLink:
         )
         return self.resync_cost_s() + self._reply_timeout_s(request, reply)
 
+    def suspect_late_reply(self) -> None:
+        """Resynchronise before the next transaction as after a failure: the caller has a reply it doubts."""
+        self._reply_may_be_late = True
+
     def resync_cost_s(self) -> float:
         """The longest the next transaction may first wait for a quiet line, after a lost or garbled reply (else 0)."""
         return self._max_discard_s if self._reply_may_be_late else 0.0
