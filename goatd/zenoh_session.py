@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 from dataclasses import dataclass
 
 import zenoh
@@ -45,6 +46,14 @@ class ZenohSettings:
         if self.mode == "client" and not self.connect and not self.multicast_scouting:
             found.append(("connect", "expected a router endpoint: a client without scouting finds no router"))
         return found
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 free right now (the OS's choice), for loopback sessions in demos and tests."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
 
 
 def loopback(port: int, *, connect_ports: tuple[int, ...] = ()) -> ZenohSettings:

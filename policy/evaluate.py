@@ -50,16 +50,13 @@ import numpy.typing as npt
 
 from goatd.errors import GoatdError
 from policy.data.build import RunData
+from policy.data.frame import frame_points, width_m
 from policy.features import (
     ANGULAR_VELOCITY_SLICE,
-    FRAME_POINT_SLICE,
-    FRAME_POINTS,
     GRAVITY_SLICE,
     LINEAR_VELOCITY_SLICE,
     N_INPUTS,
     N_OUTPUTS,
-    WIDTH_LEFT_POINTS,
-    WIDTH_RIGHT_POINTS,
 )
 
 if TYPE_CHECKING:
@@ -170,12 +167,6 @@ class ModelStepper:
 # --- metrics on arrays ------------------------------------------------------------------------------------
 
 
-def frame_points(y: npt.ArrayLike) -> FloatArray:
-    """(N, 12, 3) frame points of (N, 45) outputs."""
-    a = np.asarray(y, dtype=np.float64)
-    return a[..., FRAME_POINT_SLICE].reshape(*a.shape[:-1], len(FRAME_POINTS), 3)
-
-
 def point_errors_m(estimate: npt.ArrayLike, truth: npt.ArrayLike) -> FloatArray:
     """(N, 12) Euclidean error of each frame point, m."""
     return np.asarray(np.linalg.norm(frame_points(estimate) - frame_points(truth), axis=-1), dtype=np.float64)
@@ -193,14 +184,6 @@ def gravity_angle_deg(estimate: npt.ArrayLike, truth: npt.ArrayLike) -> FloatArr
     # atan2 of |a×b| and a·b keeps full precision at small angles, where arccos of the dot product does not.
     angle = np.degrees(np.arctan2(np.linalg.norm(np.cross(g_hat, g), axis=-1), np.sum(g_hat * g, axis=-1)))
     return np.asarray(np.where(np.linalg.norm(g_hat, axis=-1) > 1e-12, angle, 90.0), dtype=np.float64)
-
-
-def width_m(y: npt.ArrayLike) -> FloatArray:
-    """(N,) width W (paper eq. 5): distance between the means of the left and the right wheel points."""
-    p = frame_points(y)
-    left = p[..., list(WIDTH_LEFT_POINTS), :].mean(axis=-2)
-    right = p[..., list(WIDTH_RIGHT_POINTS), :].mean(axis=-2)
-    return np.asarray(np.linalg.norm(left - right, axis=-1), dtype=np.float64)
 
 
 def squared_errors(estimate: npt.ArrayLike, truth: npt.ArrayLike) -> dict[str, FloatArray]:

@@ -32,7 +32,8 @@ import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from policy.evaluate import EstimatorReport, RunResult, frame_points, point_errors_m, width_m
+from policy.data.frame import frame_points, width_m
+from policy.evaluate import EstimatorReport, RunResult, point_errors_m
 from policy.features import ANGULAR_VELOCITY_SLICE, FRAME_POINTS, RATE_HZ
 
 FloatArray = npt.NDArray[np.float64]

@@ -26,7 +26,7 @@ from bench.sim.process import sim_in_subprocess
 from drivers.interfaces import ImuSample, MotorSample, WheelState, WinchState
 from goatd import config
 from goatd.daemon.loop import Controller
-from goatd.zenoh_session import ZenohSettings, open_session
+from goatd.zenoh_session import ZenohSettings, free_loopback_port, open_session
 
 # --- the controller, tick by tick ---------------------------------------------------------------------------
 
@@ -198,13 +198,6 @@ def test_a_reset_request_resets_the_hidden_state_before_the_next_step() -> None:
 STATE_TIMEOUT_S = 40.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @dataclass
 class Rig:
     daemon: subprocess.Popen[bytes]
@@ -256,7 +249,7 @@ class Rig:
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     tmp = tmp_path_factory.mktemp("daemon")
-    daemon_port, sim_port = _free_port(), _free_port()
+    daemon_port, sim_port = free_loopback_port(), free_loopback_port()
     robot = "e2e"
     cfg_path = tmp / "goatd.yaml"
     cfg_path.write_text(

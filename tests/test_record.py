@@ -7,7 +7,6 @@ import json
 import math
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,17 +19,10 @@ import pytest
 
 from goatd.formats.robot_log import RobotLogWriter, read_robot_log, sensors_arrays
 from goatd.recorder import Recorder, RecordError, parse_topics
-from goatd.zenoh_session import loopback, open_session
+from goatd.zenoh_session import free_loopback_port, loopback, open_session
 
 pytestmark = pytest.mark.timeout(60)
 START_TIMEOUT_S = 20.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _config_file(tmp_path: Path, port: int) -> Path:
@@ -118,14 +110,14 @@ class Recording:
 
 
 def test_record_writes_each_topic_and_counts_bad_messages_as_dropped(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_loopback_port()
     out = tmp_path / "run.jsonl.gz"
     recording = Recording(
         "--config", str(_config_file(tmp_path, port)), "--out", str(out), "--topics", "state,sensors,diag,cmd/vel"
     )
     try:
         recording.wait_stderr(lambda line: "goatd record: recording" in line, START_TIMEOUT_S)
-        session = open_session(loopback(_free_port(), connect_ports=(port,)))
+        session = open_session(loopback(free_loopback_port(), connect_ports=(port,)))
         publishers = {topic: session.declare_publisher(f"goat/rec/{topic}") for topic in ("state", "sensors", "diag")}
         try:
             # Put only once the recorder's subscriptions have reached this session, or the first puts go nowhere.
@@ -181,7 +173,7 @@ def test_record_writes_each_topic_and_counts_bad_messages_as_dropped(tmp_path: P
 def test_an_existing_out_is_refused_unless_overwrite(tmp_path: Path) -> None:
     out = tmp_path / "run.jsonl"
     out.write_text("precious\n")
-    config_file = _config_file(tmp_path, _free_port())
+    config_file = _config_file(tmp_path, free_loopback_port())
     refused = subprocess.run(
         [sys.executable, "-m", "goatd", "record", "--config", str(config_file), "--out", str(out)],
         capture_output=True,

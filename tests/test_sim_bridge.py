@@ -7,7 +7,6 @@ import dataclasses
 import json
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -28,7 +27,7 @@ from drivers.interfaces import MotorSample
 from drivers.xsens.mti import XsensMti
 from goatd import config
 from goatd.formats.motive_csv import read_motive_csv
-from goatd.zenoh_session import loopback, open_session
+from goatd.zenoh_session import free_loopback_port, loopback, open_session
 
 pytestmark = pytest.mark.timeout(90)
 START_TIMEOUT_S = 30.0
@@ -93,13 +92,6 @@ def sim(*args: str) -> Iterator[Sim]:
         yield running
     finally:
         running.kill()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _config_file(tmp_path: Path, zenoh_port: int) -> Path:
@@ -188,7 +180,7 @@ def test_goatd_probe_sees_the_simulated_robot_as_hardware() -> None:
 
 
 def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_loopback_port()
     csv_path = tmp_path / "take.csv"
     frames: list[dict[str, object]] = []
     lock = threading.Lock()
@@ -198,7 +190,7 @@ def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: P
             frames.append(json.loads(sample.payload.to_string()))
 
     with sim("--config", str(_config_file(tmp_path, port)), "--record-mocap", str(csv_path)) as running:
-        session = open_session(loopback(_free_port(), connect_ports=(port,)))
+        session = open_session(loopback(free_loopback_port(), connect_ports=(port,)))
         subscriber = session.declare_subscriber("goat/bench/mocap", on_mocap)
         bus, _imu = _drivers(running.motor_port, running.imu_port)
         bus.open()
@@ -250,14 +242,14 @@ def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: P
 
 
 def test_scenario_commands_go_out_on_zenoh_for_the_daemon(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_loopback_port()
     commands: list[tuple[str, dict[str, object]]] = []
 
     def on_command(sample: zenoh.Sample) -> None:
         commands.append((str(sample.key_expr), json.loads(sample.payload.to_string())))
 
     with sim("--config", str(_config_file(tmp_path, port)), "--scenario", "f_driving_forward") as running:
-        session = open_session(loopback(_free_port(), connect_ports=(port,)))
+        session = open_session(loopback(free_loopback_port(), connect_ports=(port,)))
         subscriber = session.declare_subscriber("goat/bench/cmd/**", on_command)
         try:
             deadline = time.monotonic() + 15

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -157,13 +156,6 @@ def test_parse_and_topics_and_rate() -> None:
 # --- the command, end to end --------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @dataclass
 class Publisher:
     robot: str
@@ -174,15 +166,15 @@ class Publisher:
 @pytest.fixture(scope="module")
 def publisher(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Publisher]:
     """A loopback peer putting state and diag at 20 Hz (and, on request, a few malformed payloads on state)."""
-    from goatd.zenoh_session import loopback, open_session
+    from goatd.zenoh_session import free_loopback_port, loopback, open_session
 
     tmp = tmp_path_factory.mktemp("sub")
-    port, robot = _free_port(), "subtest"
+    port, robot = free_loopback_port(), "subtest"
     cfg = tmp / "sub.yaml"
     # goatd sub connects to the publisher, so that it finds it however late it starts.
     cfg.write_text(
         f"robot: {{id: {robot}}}\n"
-        f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{_free_port()}'], connect: ['tcp/127.0.0.1:{port}'],"
+        f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{free_loopback_port()}'], connect: ['tcp/127.0.0.1:{port}'],"
         " multicast_scouting: false}\n"
     )
     session = open_session(loopback(port))

@@ -29,7 +29,7 @@ from bench.sim.motors import SimMotorPlant
 from bench.sim.play import Driver, Player
 from bench.sim.robot import PlantReadings, SimRobot
 from bench.sim.scenario import Drive, Fault, Scenario
-from bench.sim.sensors import ImuBias, ImuNoise, MotorNoise, NoiseBurst, noisy_imu, noisy_present
+from bench.sim.sensors import ImuBias, ImuNoise, MotorNoise, NoiseBurst, noisy_imu, noisy_present, with_accel_bias
 from drivers.fake.motor_plant import MotorPresent
 from drivers.fake.mti import FakeMti, ImuTruth
 from drivers.fake.xm430 import FakeXM430Bus
@@ -41,7 +41,6 @@ this stale."""
 RESYNC_AFTER_S = 0.5
 """Fallen this far behind the wall clock (a stalled machine), the bridge stops trying to catch up and resumes
 real time from now; each such jump is counted."""
-_NO_NOISE = ImuNoise(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def mocap_rate_hz(requested_hz: float, slice_s: float = SLICE_S) -> float:
@@ -137,7 +136,6 @@ class Bridge:
         self._burst = NoiseBurst()
         self._burst_rng = np.random.default_rng(seed + 1)
         self._current_rng = np.random.default_rng(seed + 4)
-        self._truth_rng = np.random.default_rng(seed + 3)
         self._now_s = self.robot.t_s
         self._imu = self._truth(self.robot.readings())
         self.bus = FakeXM430Bus(self.plant.ids, baudrate=config.motors.baudrate, plant=self.plant)
@@ -250,7 +248,7 @@ class Bridge:
     # --- IMU -----------------------------------------------------------------------------------------------
     def _truth(self, readings: PlantReadings) -> ImuTruth:
         # The accelerometer bias is added here; the emulator adds white noise and the gyro bias itself.
-        return noisy_imu(readings.imu, self._truth_rng, _NO_NOISE, ImuBias(self._bias.accel_m_s2, (0.0, 0.0, 0.0)))
+        return with_accel_bias(readings.imu, self._bias.accel_m_s2)
 
     def _imu_motion(self, t_s: float) -> ImuTruth:
         """The emulated MTi's motion source (its thread): the latest slice's truth, plus any noise burst."""

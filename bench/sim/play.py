@@ -19,9 +19,7 @@ from bench.sim.robot import SimRobot
 from bench.sim.scenario import Drive, Event, Fault, Scenario
 from bench.sim.sensors import NoiseBurst
 from drivers.interfaces import WHEELS, WINCHES
-
-LEFT_WHEELS = (0, 1)
-"""Model wheel indices on the left (front-left, rear-left); the others are on the right."""
+from goatd.control.mixing import mix, to_wheels
 
 
 class Driver(ABC):
@@ -66,12 +64,10 @@ class OpenLoopDriver(Driver):
 
     def update(self) -> None:
         """Recompute the wheel goals from the held command (call at the control rate)."""
-        half = self.command.yaw_rad_s * self.width_m() / 2.0
-        left, right = self.command.lin_m_s - half, self.command.lin_m_s + half
+        left, right = mix(self.command.lin_m_s, self.command.yaw_rad_s, self.width_m())
         self.wheel_command_m_s = (left, right)
         radius = self.robot.params.wheel_radius_m
-        for k in range(len(WHEELS)):
-            rim = left if k in LEFT_WHEELS else right
+        for k, rim in enumerate(to_wheels(left, right)):
             self.robot.set_wheel(k, rim / radius)
 
 

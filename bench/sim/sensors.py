@@ -85,6 +85,14 @@ def noisy_imu(
     return ImuTruth(quat, _vec(acc), _vec(free), _vec(gyro))
 
 
+def with_accel_bias(truth: ImuTruth, accel_bias_m_s2: Vec3) -> ImuTruth:
+    """``truth`` with an accelerometer bias: on the specific force, and rotated into the free acceleration."""
+    bias = np.asarray(accel_bias_m_s2, dtype=float)
+    acc = np.asarray(truth.specific_force_m_s2) + bias
+    free = np.asarray(truth.free_acceleration_m_s2) + _rotate(truth.quaternion_wxyz, bias)
+    return ImuTruth(truth.quaternion_wxyz, _vec(acc), _vec(free), truth.rate_of_turn_rad_s)
+
+
 def as_float32(sample: ImuTruth) -> ImuTruth:
     """What survives the MTi's single-precision MTData2 fields."""
     f = np.float32

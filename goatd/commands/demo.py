@@ -16,7 +16,6 @@ import json
 import math
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -49,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.sim.process import sim_in_subprocess
-    from goatd.zenoh_session import ZenohSettings, open_session
+    from goatd.zenoh_session import ZenohSettings, free_loopback_port, open_session
 
     if not args.seconds > 0:
         print("goatd demo: --seconds must be positive", file=sys.stderr)
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     # Ctrl-C in a terminal reaches the children too (same process group); both exit cleanly on SIGINT.
 
     with tempfile.TemporaryDirectory(prefix="goatd-demo-") as tmp:
-        ports = [_free_port() for _ in range(3)]
+        ports = [free_loopback_port() for _ in range(3)]
         sim_cfg = _config(Path(tmp, "sim.yaml"), listen=ports[0], connect=())
         run_cfg = _config(Path(tmp, "run.yaml"), listen=ports[1], connect=(ports[0],))
         log_path = Path(tmp, "daemon.log")
@@ -201,13 +200,6 @@ def _show(elapsed: float, forward: float, yaw: float, shape: str, state: dict[st
 
 def _num(value: Any) -> float:
     return float(value) if isinstance(value, int | float) else math.nan
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _config(path: Path, *, listen: int, connect: tuple[int, ...]) -> Path:

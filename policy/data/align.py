@@ -50,9 +50,8 @@ import numpy.typing as npt
 from goatd.errors import GoatdError
 from goatd.formats.motive_csv import MotiveTake
 from goatd.formats.robot_log import LogHeader
-from policy.data.frame import FrameTargets, ema, ema_alpha
+from policy.data.frame import FrameTargets, ema, ema_alpha, width_m
 from policy.data.inputs import world_yaw_rate
-from policy.features import FRAME_POINT_SLICE, WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -208,10 +207,7 @@ def robot_motion(arrays: dict[str, npt.NDArray[Any]]) -> MotionSignals:
 
 def mocap_motion(targets: FrameTargets, start_unix_s: float) -> MotionSignals:
     """The alignment channels from the take's frame targets, at the take's frames on the mocap clock."""
-    points = targets.targets[:, FRAME_POINT_SLICE].reshape(-1, 12, 3)
-    width = np.linalg.norm(
-        points[:, list(WIDTH_LEFT_POINTS)].mean(axis=1) - points[:, list(WIDTH_RIGHT_POINTS)].mean(axis=1), axis=1
-    )
+    width = width_m(targets.targets)
     t = targets.times_s
     width_rate = np.gradient(width, t) if t.shape[0] > 1 else np.zeros_like(t)
     values = np.stack(

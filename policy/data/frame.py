@@ -52,7 +52,7 @@ import numpy.typing as npt
 
 from goatd.errors import GoatdError
 from goatd.formats.motive_csv import MotiveTake
-from policy.features import FRAME_POINTS, MARKERS, N_OUTPUTS
+from policy.features import FRAME_POINT_SLICE, FRAME_POINTS, MARKERS, N_OUTPUTS, WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -328,3 +328,20 @@ def targets_from_take(
         ema_time_constant_s=ema_time_constant_s,
         zero_phase=zero_phase,
     )
+
+
+# --- reading the outputs ------------------------------------------------------------------------------
+
+
+def frame_points(y: npt.ArrayLike) -> FloatArray:
+    """(N, 12, 3) frame points of (N, 45) outputs."""
+    a = np.asarray(y, dtype=np.float64)
+    return a[..., FRAME_POINT_SLICE].reshape(*a.shape[:-1], len(FRAME_POINTS), 3)
+
+
+def width_m(y: npt.ArrayLike) -> FloatArray:
+    """(N,) width W (paper eq. 5): distance between the means of the left and the right wheel points."""
+    p = frame_points(y)
+    left = p[..., list(WIDTH_LEFT_POINTS), :].mean(axis=-2)
+    right = p[..., list(WIDTH_RIGHT_POINTS), :].mean(axis=-2)
+    return np.asarray(np.linalg.norm(left - right, axis=-1), dtype=np.float64)
