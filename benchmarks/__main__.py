@@ -7,7 +7,7 @@ import platform
 import sys
 import time
 
-SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim", "benchmarks.policy")
+SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim", "benchmarks.policy", "benchmarks.daemon")
 
 
 def table(rows: list[dict[str, object]]) -> str:

@@ -82,4 +82,5 @@ daemon:                        # goatd run: the estimator artefact, fault recove
   estimator: policy/goat_estimator.pt  # the estimator artefact (goatd train writes it); relative: from goatd's checkout
   reboot_on_hardware_error: false  # true: reboot a motor reporting a hardware error; false: wheels stay stopped, error reported
   reboot_interval_s: 10.0      # s; least time between automatic reboots of one motor
+  realtime_priority: 20        # SCHED_FIFO priority of the control loop (1..50, the unit's LimitRTPRIO); 0: normal; refused: normal, in diag
   estimator_gap_s: 0.25        # s; estimator steps missed this long (bus/IMU fault) reset its hidden state first

@@ -23,7 +23,9 @@ import pytest
 import zenoh
 
 from bench.sim.process import sim_in_subprocess
-from drivers.interfaces import ImuSample, MotorSample, WheelState, WinchState
+from drivers.dynamixel.control_table import REGISTERS
+from drivers.dynamixel.link import MotorLink
+from drivers.interfaces import WHEELS, ImuSample, MotorSample, WheelState, WinchState
 from goatd import config
 from goatd.daemon.loop import Controller
 from goatd.zenoh_session import ZenohSettings, free_loopback_port, open_session
@@ -193,6 +195,19 @@ def test_a_reset_request_resets_the_hidden_state_before_the_next_step() -> None:
     assert t.estimator.resets == 1 and t.controller.estimator_resets == 1
 
 
+def test_a_reboot_command_names_a_motor_on_the_bus_by_role_or_id() -> None:
+    cfg = config.loads("robot: {id: t}\n")
+    names = {11: "wheel.front_left", 12: "wheel.front_right", 21: "winch.left"}
+    c = Controller(cfg, FakeEstimator(), initial_tendon_m=(1.0, 1.0), wheel_names=names)
+    for payload in (b'{"motor": "wheel.front_right"}', b'{"motor": 21}', b'{"motor": 21}'):
+        c.on_reboot(payload)
+    assert c.reboot_requests == [12, 21]  # asked twice, rebooted once
+    for payload in (b'{"motor": true}', b"{}", b'{"id": 11}', b'{"motor": 99}', b'{"motor": "wheel.middle"}'):
+        c.on_reboot(payload)
+    assert c.commands.rejected == {"cmd/reboot": 5}
+    assert c.commands.last_rejection is not None and "wheel.front_left (11)" in c.commands.last_rejection
+
+
 # --- end to end ---------------------------------------------------------------------------------------------
 
 STATE_TIMEOUT_S = 40.0
@@ -205,6 +220,7 @@ class Rig:
     robot: str
     notify: socket.socket
     stderr_path: Path
+    motor_port: str
     states: list[dict[str, Any]] = field(default_factory=list)
     diags: list[dict[str, Any]] = field(default_factory=list)
     mocap: list[dict[str, Any]] = field(default_factory=list)
@@ -293,7 +309,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
                 stderr=err,
                 env=env,
             )
-        r = Rig(daemon, session, robot, notify, stderr_path)
+        r = Rig(daemon, session, robot, notify, stderr_path, sim.motor_port)
         draining = threading.Event()
         drainer = threading.Thread(target=r.drain_notify, args=(draining,), daemon=True)
         drainer.start()
@@ -397,6 +413,39 @@ def test_malformed_commands_are_counted_and_the_daemon_carries_on(rig: Rig) -> N
         morph.undeclare()  # type: ignore[no-untyped-call]
 
 
+DATA_KEYED = {"faults", "commands.received", "commands.rejected", "bus.counters.errors"}
+"""Maps whose keys are data (fault names, command keys, error classes), not fields."""
+
+
+def _field_paths(message: dict[str, Any], prefix: str = "") -> Iterator[str]:
+    for name, value in message.items():
+        path = f"{prefix}{name}"
+        yield path
+        if path in DATA_KEYED:
+            continue
+        item = value[0] if isinstance(value, list) and value and isinstance(value[0], dict) else value
+        if isinstance(item, dict):
+            yield from _field_paths(item, f"{path}.")
+
+
+@pytest.mark.timeout(60)
+def test_every_field_of_state_and_diag_is_documented_in_the_readme(rig: Rig) -> None:
+    import re
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    quoted = re.findall(r"`([^`\n]+)`", readme)
+    state = rig.wait_for("states", lambda s: s["timing"] is not None, STATE_TIMEOUT_S)
+    diag = rig.wait_for("diags", lambda d: d["bus"]["health"], 10.0)
+    missing = []
+    for path in [*_field_paths(state), *_field_paths(diag)]:
+        parent, _, leaf = path.rpartition(".")
+        named = re.compile(rf"(^|[^\w.]){re.escape(leaf)}($|[^\w])")
+        if path in quoted or (any(parent in q for q in quoted) and any(named.search(q) for q in quoted)):
+            continue
+        missing.append(path)
+    assert not missing, f"README.md does not document {missing}"
+
+
 @pytest.mark.timeout(60)
 def test_config_queryable_and_liveliness(rig: Rig) -> None:
     replies = list(rig.session.get(f"goat/{rig.robot}/config", timeout=5.0))
@@ -405,6 +454,85 @@ def test_config_queryable_and_liveliness(rig: Rig) -> None:
     assert resolved["robot"]["id"] == rig.robot and resolved["control"]["rate_hz"] == 20.0
     alive = list(rig.session.liveliness().get(f"goat/{rig.robot}/alive", timeout=5.0))
     assert alive and alive[0].ok is not None
+
+
+class Driving:
+    """A velocity command repeated every 0.1 s on its own thread, as a teleoperator's would be."""
+
+    def __init__(self, rig: Rig, lin: float) -> None:
+        self.publisher = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/vel")
+        self.payload = json.dumps({"lin": lin, "yaw": 0.0})
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.wait(0.1):
+            self.publisher.put(self.payload)
+
+    def __enter__(self) -> Driving:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.publisher.undeclare()  # type: ignore[no-untyped-call]
+
+
+def _sim_fault(rig: Rig, fault: dict[str, Any]) -> None:
+    rig.session.put(f"goat/{rig.robot}/sim/fault", json.dumps(fault))
+
+
+def _driving(state: dict[str, Any]) -> bool:
+    return not state["faults"] and state["wheels"]["left"] > 0.05 and state["frame_points"] is not None
+
+
+@pytest.mark.timeout(60)
+def test_a_silent_bus_holds_the_wheels_at_zero_and_operation_resumes_when_it_answers(rig: Rig) -> None:
+    with Driving(rig, 0.2):
+        rig.wait_for("states", _driving, 10.0)
+        resets = rig.wait_for("diags", lambda d: True, 3.0)["estimator"]["resets"]
+        _sim_fault(rig, {"motors_silent": True})
+        held = rig.wait_for("states", lambda s: {"motors.read", "motors.timeout"} & set(s["faults"]), 5.0)
+        assert held["wheels"] == {"left": 0.0, "right": 0.0} and held["frame_points"] is None
+        time.sleep(0.5)  # longer than daemon.estimator_gap_s
+        assert rig.daemon.poll() is None
+        _sim_fault(rig, {"motors_silent": False})
+        rig.wait_for("states", _driving, 5.0)  # by itself: no command, no restart
+        diag = rig.wait_for("diags", lambda d: d["estimator"]["resets"] > resets, 3.0)
+        assert diag["bus"]["read_timeouts"] + diag["faults"].get("motors.read", 0) > 0
+        assert diag["bus"]["counters"]["errors"].get("MotorNoReply", 0) > 0, diag["bus"]["counters"]
+
+
+@pytest.mark.timeout(60)
+def test_a_hardware_error_stops_the_wheels_by_name_until_a_commanded_reboot(rig: Rig) -> None:
+    fault = "motors.hardware.wheel.front_left:overload error"
+    with Driving(rig, 0.2):
+        rig.wait_for("states", _driving, 10.0)
+        _sim_fault(rig, {"hardware_error": {"motor": "wheel.front_left", "error": "overload"}})
+        stopped = rig.wait_for("states", lambda s: fault in s["faults"], 5.0)
+        assert stopped["wheels"] == {"left": 0.0, "right": 0.0}
+        time.sleep(1.0)
+        still = rig.latest()
+        assert still is not None and fault in still["faults"]  # daemon.reboot_on_hardware_error is off
+        assert rig.wait_for("diags", lambda d: True, 3.0)["bus"]["reboots"] == 0
+        rig.session.put(f"goat/{rig.robot}/cmd/reboot", json.dumps({"motor": "wheel.front_left"}))
+        rig.wait_for("states", _driving, 10.0)
+        diag = rig.wait_for("diags", lambda d: d["bus"]["reboots"] == 1, 3.0)
+        assert diag["bus"]["reboot_failures"] == 0 and diag["commands"]["received"]["cmd/reboot"] == 1
+
+
+@pytest.mark.timeout(60)
+def test_a_silent_imu_is_flagged_stale_then_stops_the_wheels_until_it_streams_again(rig: Rig) -> None:
+    with Driving(rig, 0.2):
+        rig.wait_for("states", _driving, 10.0)
+        _sim_fault(rig, {"imu_mute_s": 1.5})
+        rig.wait_for("states", lambda s: "imu.stale" in s["faults"], 3.0)
+        stopped = rig.wait_for("states", lambda s: "imu.stop" in s["faults"] and s["wheels"]["left"] == 0.0, 3.0)
+        assert stopped["cmd"]["lin"] == 0.2  # the command still stands: it is the IMU that stopped the wheels
+        rig.wait_for("states", _driving, 5.0)
+        diag = rig.wait_for("diags", lambda d: d["faults"].get("imu.stop", 0) > 0, 3.0)
+        assert diag["imu"]["rate_hz"] > 50.0
 
 
 @pytest.mark.timeout(60)
@@ -424,3 +552,14 @@ def test_sigterm_stops_within_a_second_and_systemd_heard_everything(rig: Rig) ->
     assert sum("WATCHDOG=1" in m for m in messages) >= 2  # every 0.2 s, from the tick itself
     assert joined.index("READY=1") < joined.index("STOPPING=1")
     assert "stopped" in rig.stderr()
+    # What the daemon left on the bus, read back over the bus: wheels at zero with their torque off.
+    link = MotorLink(rig.motor_port, 1_000_000, latency_timer_s=0.001)
+    link.open()
+    try:
+        motors = config.loads("robot: {id: x}\n").motors
+        for wheel in WHEELS:
+            motor_id = getattr(motors.wheels, wheel).id
+            assert link.read(motor_id, REGISTERS["goal_velocity"]) == 0, wheel
+            assert link.read(motor_id, REGISTERS["torque_enable"]) == 0, wheel
+    finally:
+        link.close()

@@ -145,3 +145,16 @@ def test_disconnect_closes_the_port(fake: FakeMti, client: Client) -> None:
     fake.disconnect()
     with pytest.raises(serial.SerialException):
         client.frames(0.2)
+
+
+def test_mute_sends_nothing_for_a_while_then_streams_on_with_the_counter_run_on(fake: FakeMti, client: Client) -> None:
+    before = [mtdata2.decode(f.payload).packet_counter for f in client.frames(0.1) if f.mid == Mid.MTDATA2]
+    fake.mute(0.4)
+    time.sleep(0.05)  # frames already in the pty
+    client.port.reset_input_buffer()
+    client.parser = XbusParser()
+    assert [f for f in client.frames(0.25) if f.mid == Mid.MTDATA2] == []
+    after = [mtdata2.decode(f.payload).packet_counter for f in client.frames(0.4) if f.mid == Mid.MTDATA2]
+    assert len(after) >= 15
+    assert after[0] - before[-1] >= 30  # the muted window's samples were taken and lost, not delayed
+    assert fake.samples_lost >= 30

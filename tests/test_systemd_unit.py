@@ -178,3 +178,16 @@ def test_install_service_target_matches_the_unit() -> None:
     assert "/etc/goatd/goatd.yaml" in target
     assert "systemd/goatd.service" in target and "daemon-reload" in target and "enable goatd.service" in target
     assert "useradd --system" in target and "dialout" in target
+
+
+def test_the_installed_package_carries_the_estimator_the_default_config_names() -> None:
+    # The unit runs a non-editable install: a relative daemon.estimator is looked up beside the installed
+    # packages, so the artefact must be package data, not only a file in the checkout.
+    import fnmatch
+    import tomllib
+
+    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    named = Path(config.load(ROOT / "config" / "goatd.yaml").daemon.estimator)
+    assert not named.is_absolute() and named.parts[0] == "policy"
+    assert (ROOT / named).is_file()
+    assert any(fnmatch.fnmatch(str(Path(*named.parts[1:])), pattern) for pattern in package_data["policy"])

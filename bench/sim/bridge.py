@@ -25,6 +25,8 @@ from numpy.typing import NDArray
 
 from bench.model.params import DEFAULT, GoatParams
 from bench.model.shapes import SHAPES
+from bench.sim import link_faults
+from bench.sim.link_faults import LinkFault
 from bench.sim.motors import SimMotorPlant
 from bench.sim.play import Driver, Player
 from bench.sim.robot import PlantReadings, SimRobot
@@ -186,9 +188,13 @@ class Bridge:
         """Simulated time since the scenario started (after the start shape settled)."""
         return self.robot.t_s - self.t0_sim_s
 
-    def inject(self, fault: Fault) -> None:
-        """Apply ``fault`` at the next slice; safe from any thread (a Zenoh callback, a test)."""
-        self._faults.put(fault)
+    def inject(self, fault: Fault | LinkFault) -> None:
+        """Apply ``fault``: a physical one at the next slice, a link fault at once; safe from any thread (a Zenoh
+        callback, a test)."""
+        if isinstance(fault, LinkFault):
+            link_faults.apply(fault, self.bus, self.mti, self.config.motors)
+        else:
+            self._faults.put(fault)
 
     # --- the real-time loop --------------------------------------------------------------------------------
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:

@@ -119,6 +119,7 @@ class FakeMti(EmulatedDevice):
         self._received: list[int] = []
         self._garbage = bytearray()
         self._corrupt_next = 0
+        self._mute_until_s = -math.inf
         self._frames_sent = 0
         self._samples_lost = 0
         self._disconnect_requested = False
@@ -202,6 +203,14 @@ class FakeMti(EmulatedDevice):
         with self._lock:
             self._counter = (self._counter + n_samples) & 0xFFFF
 
+    def mute(self, seconds: float) -> None:
+        """Send nothing for ``seconds`` from now (a loose connector, a device busy resetting): the samples of that
+        window are lost, the packet counter runs on, and streaming resumes by itself."""
+        if not seconds >= 0.0:
+            raise ValueError(f"seconds must be >= 0, got {seconds}")
+        with self._lock:
+            self._mute_until_s = time.monotonic() + seconds
+
     def disconnect(self, timeout_s: float = STOP_JOIN_S) -> None:
         """Make the port go away, as when the USB cable is pulled; returns once it has. Not reversible."""
         with self._lock:
@@ -217,6 +226,7 @@ class FakeMti(EmulatedDevice):
         with self._lock:
             self._garbage.clear()
             self._corrupt_next = 0
+            self._mute_until_s = -math.inf
 
     # --- server thread --------------------------------------------------------------------------------------
 
@@ -357,6 +367,10 @@ class FakeMti(EmulatedDevice):
                 corrupt = self._corrupt_next > 0
                 self._corrupt_next -= corrupt
                 samples.append((t_s, counter, stf, xdis, corrupt))
+            if now < self._mute_until_s:
+                self._samples_lost += lost + len(samples)
+                self._pending = None
+                return
             wire = bytearray(self._garbage)
             self._garbage.clear()
         for t_s, counter, stf, xdis, corrupt in samples:

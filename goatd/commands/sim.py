@@ -8,7 +8,9 @@ The first two lines on stdout end with the pty path of the 6-motor XM430 bus and
 Point ``motors.port`` and ``imu.port`` there (or ``goatd probe``). While it runs it publishes the motion-capture
 ground truth on ``goat/<robot.id>/mocap`` (see bench/sim/mocap.py), forwards a scenario's drive and morph
 commands on ``goat/<robot.id>/cmd/vel`` and ``cmd/morph``, and takes faults as JSON on
-``goat/<robot.id>/sim/fault`` (the scenario ``fault:`` syntax, e.g. ``{"detach_tendon": "left"}``). SIGTERM or
+``goat/<robot.id>/sim/fault``: the scenario ``fault:`` syntax, e.g. ``{"detach_tendon": "left"}``, or a fault of
+the links (bench/sim/link_faults.py), e.g. ``{"motors_silent": true}``, ``{"imu_mute_s": 2}``,
+``{"hardware_error": {"motor": "wheel.front_left", "error": "overload"}}``. SIGTERM or
 SIGINT ends it; ``--record-mocap`` then writes the take as a Motive CSV export, and the last stdout line is a
 JSON summary of how well real time was held.
 """
@@ -108,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _fault_handler(bridge: Any) -> Any:
     """A Zenoh callback: validate the fault and hand it to the physics thread; a bad one is reported, not fatal."""
+    from bench.sim.link_faults import LinkFault, is_link_fault
     from bench.sim.scenario import Fault
     from goatd.config import section
     from goatd.errors import ConfigError
@@ -115,7 +118,8 @@ def _fault_handler(bridge: Any) -> Any:
     def handle(sample: Any) -> None:
         source = f"goat/.../sim/fault ({sample.key_expr})"
         try:
-            fault = section(Fault, json.loads(sample.payload.to_string()), source=source)
+            data = json.loads(sample.payload.to_string())
+            fault = section(LinkFault if is_link_fault(data) else Fault, data, source=source)
         except (ValueError, ConfigError) as exc:
             print(f"goatd sim: rejected fault: {exc}", file=sys.stderr, flush=True)
             return

@@ -5,6 +5,7 @@
 * :mod:`goatd.daemon.loop` — the tick: the controller (estimator, width, PID, mixing, safety) and the
   absolute-deadline scheduler that keeps bus I/O on its own thread;
 * :mod:`goatd.daemon.telemetry` — state / sensors / diag messages, command parsing, the Zenoh declarations;
+* :mod:`goatd.daemon.realtime` — SCHED_FIFO for the loop's thread, where the system allows it;
 * :mod:`goatd.daemon.app` — bring-up, signals, teardown.
 
 This module holds only the ``daemon:`` config section, so that loading a config never imports torch or zenoh.
@@ -41,6 +42,15 @@ class DaemonSettings:
     )
     reboot_interval_s: float = setting(
         10.0, unit="s", doc="least time between automatic reboots of one motor", ge=1.0, le=3600.0
+    )
+    realtime_priority: int = setting(
+        20,
+        doc=(
+            "SCHED_FIFO priority of the control loop and the motor bus thread (1..50, within the unit's "
+            "LimitRTPRIO); 0: normal scheduling. Refused by the system: normal scheduling, reported in diag"
+        ),
+        ge=0,
+        le=50,
     )
     estimator_gap_s: float = setting(
         0.25,

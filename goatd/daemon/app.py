@@ -8,7 +8,7 @@ Bring-up order, and why:
 3. the IMU, then the motors: the IMU's configuration (three acknowledged messages) can outlast the motors' Bus
    Watchdog, which would otherwise trip before the first tick;
 4. the Zenoh session and its declarations;
-5. READY=1, and the loop.
+5. SCHED_FIFO for this thread where allowed (goatd.daemon.realtime), READY=1, and the loop.
 
 Teardown (SIGTERM or SIGINT, or a fatal error in the loop): STOPPING=1 first (systemd then stops expecting
 watchdog pings while we stop), the wheels to zero and their torque off (``bus.close()`` on the bus thread), the
@@ -35,6 +35,7 @@ from goatd import config as config_module
 from goatd.config import Config
 from goatd.daemon import DaemonError
 from goatd.daemon.loop import Controller, TickLoop, motor_names
+from goatd.daemon.realtime import enter_realtime
 from goatd.daemon.telemetry import Telemetry
 from goatd.sdnotify import SdNotifier
 from goatd.zenoh_session import open_session
@@ -106,23 +107,30 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
             "cmd/vel": lambda payload: controller.on_velocity(payload, loop.time()),
             "cmd/morph": controller.on_morph,
             "cmd/reset": controller.on_reset,
+            "cmd/reboot": controller.on_reboot,
         }
         config_json = json.dumps(config_module.to_dict(cfg), separators=(",", ":"))
         telemetry = Telemetry(session, cfg.robot.id, loop, handlers, config_json)
+        # Last, on this thread: every thread started so far keeps normal scheduling; the bus worker, started by
+        # the first tick, inherits this one's.
+        scheduling = enter_realtime(cfg.daemon.realtime_priority)
         tick = TickLoop(
             controller,
             bus,
             imu,
             telemetry.publish,
             notifier,
-            extra_diag=lambda: {"zenoh": {"publish_errors": telemetry.publish_errors if telemetry else 0}},
+            extra_diag=lambda: {
+                "zenoh": {"publish_errors": telemetry.publish_errors if telemetry else 0},
+                "scheduling": scheduling,
+            },
         )
         # Start-up garbage (torch, the model, zenoh) is never collected again: keep the collector off it.
         gc.collect()
         gc.freeze()
         elapsed = time.monotonic() - started
-        notifier.ready(f"running at {cfg.control.rate_hz:g} Hz (bring-up {elapsed:.1f} s)")
-        log.info("ready: %s at %g Hz, bring-up %.2f s", cfg.robot.id, cfg.control.rate_hz, elapsed)
+        notifier.ready(f"running at {cfg.control.rate_hz:g} Hz, {scheduling} (bring-up {elapsed:.1f} s)")
+        log.info("ready: %s at %g Hz, %s, bring-up %.2f s", cfg.robot.id, cfg.control.rate_hz, scheduling, elapsed)
         await tick.run(stop)
     finally:
         notifier.stopping("stopping: wheels to zero, torque off")

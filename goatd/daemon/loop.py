@@ -40,7 +40,14 @@ from goatd.control.mixing import RateLimiter, WheelMixer, WidthSource
 from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid, estimated_velocities
 from goatd.control.settings import rim_speed_limit_m_s
 from goatd.daemon.inputs import inputs_from_record, sensors_record
-from goatd.daemon.telemetry import DIAG_SCHEMA, STATE_SCHEMA, CommandRejected, parse_morph, parse_velocity
+from goatd.daemon.telemetry import (
+    DIAG_SCHEMA,
+    STATE_SCHEMA,
+    CommandRejected,
+    parse_morph,
+    parse_reboot,
+    parse_velocity,
+)
 from goatd.sdnotify import SdNotifier
 from policy.features import (
     ANGULAR_VELOCITY_SLICE,
@@ -135,6 +142,8 @@ class Controller:
         self._winch_written_m: tuple[float, float] | None = None
         self.motor_names = dict(wheel_names or {})
         self.commands = CommandCounters()
+        self.reboot_requests: list[int] = []
+        """Motor IDs whose reboot was commanded and not yet sent to the bus thread."""
         self.cmd_lin_m_s = 0.0
         self.cmd_yaw_rad_s = 0.0
         self.last_cmd_s: float | None = None
@@ -177,6 +186,24 @@ class Controller:
         del payload  # any message asks for it
         self.commands.received["cmd/reset"] += 1
         self._reset_requested = True
+
+    def on_reboot(self, payload: bytes) -> None:
+        """Queue a reboot of one motor (done on the bus thread behind the next write): the way to clear a hardware
+        error when ``daemon.reboot_on_hardware_error`` is off, once a person has looked."""
+        self.commands.received["cmd/reboot"] += 1
+        try:
+            motor = parse_reboot(payload)
+            ids = {name: motor_id for motor_id, name in self.motor_names.items()}
+            motor_id = ids.get(motor) if isinstance(motor, str) else motor
+            if motor_id is None or motor_id not in self.motor_names:
+                known = ", ".join(f"{name} ({i})" for i, name in sorted(self.motor_names.items()))
+                raise CommandRejected(f"no motor {motor!r} on this robot (known: {known})")
+        except CommandRejected as exc:
+            self._reject("cmd/reboot", exc)
+            return
+        if motor_id not in self.reboot_requests:
+            self.reboot_requests.append(motor_id)
+        log.warning("reboot of %s (motor %d) commanded", self.motor_names[motor_id], motor_id)
 
     def _reject(self, topic: str, exc: Exception) -> None:
         self.commands.rejected[topic] += 1
@@ -348,6 +375,7 @@ class LoopStats:
     read_timeouts: int = 0
     write_errors: int = 0
     reboots: int = 0
+    reboot_failures: int = 0
     period_s: Percentiles = field(default_factory=Percentiles)
     lateness_s: Percentiles = field(default_factory=Percentiles)
     bus_s: Percentiles = field(default_factory=Percentiles)
@@ -394,6 +422,8 @@ class TickLoop:
         self._last_health_s = -math.inf
         self._last_reboot_s: dict[int, float] = {}
         self._last_error: str | None = None
+        self._last_timing: dict[str, float] | None = None
+        """The previous tick's stages (s), sent in this tick's state: a tick's own publishing is timed after it."""
 
     async def run(self, stop: asyncio.Event) -> None:
         loop = asyncio.get_running_loop()
@@ -412,12 +442,13 @@ class TickLoop:
                     if stop.is_set():
                         break
                 start = loop.time()
-                self.stats.lateness_s.add(start - deadline)
+                lateness = start - deadline
+                self.stats.lateness_s.add(lateness)
                 dt_s = self.period_s if last_start is None else start - last_start
                 if last_start is not None:
                     self.stats.period_s.add(dt_s)
                 last_start = start
-                await self._tick(start, dt_s)
+                await self._tick(start, dt_s, lateness)
                 if start >= next_diag:
                     next_diag += 1.0 * max(1, math.floor((start - next_diag) / 1.0) + 1)
                     self.publish("diag", self.diag())
@@ -432,7 +463,7 @@ class TickLoop:
         finally:
             stopped.cancel()
 
-    async def _tick(self, start: float, dt_s: float) -> None:
+    async def _tick(self, start: float, dt_s: float, lateness_s: float) -> None:
         stats = self.stats
         stats.ticks += 1
         self._collect_write()
@@ -454,12 +485,22 @@ class TickLoop:
         stats.policy_s.add(out.policy_s)
         stats.control_s.add(t_control - t_read - out.policy_s)
         self._submit_writes(out.wheels_m_s, out.winches_m, sample, start)
+        out.state["timing"] = self._last_timing
         self.publish("state", out.state)
         self.publish("sensors", out.sensors)
         self.notifier.watchdog_due(start)
         t_end = time.monotonic()
         stats.publish_s.add(t_end - t_control)
         stats.tick_s.add(t_end - start)
+        self._last_timing = {
+            "seq": out.state["seq"],
+            "lateness": lateness_s,
+            "bus": t_read - start,
+            "policy": out.policy_s,
+            "control": t_control - t_read - out.policy_s,
+            "publish": t_end - t_control,
+            "tick": t_end - start,
+        }
 
     async def _read(self) -> tuple[MotorSample | None, str | None]:
         if self._busy():
@@ -498,7 +539,8 @@ class TickLoop:
             if winches is not None:
                 self.controller.winch_write_failed()
             return
-        reboot = self._reboot_candidate(sample, now_s)
+        requests = self.controller.reboot_requests
+        reboot = requests.pop(0) if requests else self._reboot_candidate(sample, now_s)
         self._write_job = self.executor.submit(self._write, tuple(wheels), winches, reboot)
         if self.period_s >= HEALTH_MIN_PERIOD_S and now_s - self._last_health_s >= HEALTH_INTERVAL_S:
             self._last_health_s = now_s
@@ -511,9 +553,15 @@ class TickLoop:
         if winches is not None:
             self.bus.write_winches(winches)
         if reboot is not None:
-            log.warning("rebooting motor %d after a hardware error (daemon.reboot_on_hardware_error)", reboot)
-            self.bus.reboot(reboot)
+            log.warning("rebooting motor %d", reboot)
             self.stats.reboots += 1
+            try:
+                self.bus.reboot(reboot)
+            except DriverError as exc:  # not a write error: the goals above went out
+                self.stats.reboot_failures += 1
+                self._note_error(f"reboot of motor {reboot}: {type(exc).__name__}: {exc}")
+                return
+            log.warning("motor %d rebooted and configured again", reboot)
 
     def _collect_write(self) -> None:
         job = self._write_job
@@ -592,6 +640,7 @@ class TickLoop:
                 "read_timeouts": s.read_timeouts,
                 "write_errors": s.write_errors,
                 "reboots": s.reboots,
+                "reboot_failures": s.reboot_failures,
                 "last_error": self._last_error,
                 "counters": counters.snapshot() if counters is not None else None,
                 "health": [

@@ -6,7 +6,8 @@ Keys, all under ``goat/<robot.id>/``:
   goatd.formats.robot_log), ``diag`` (1 Hz, ``goatd.diag/1``): published, JSON, congestion control DROP, so a slow
   subscriber loses messages instead of blocking the loop;
 * ``cmd/vel`` ``{"lin": m/s, "yaw": rad/s}``, ``cmd/morph`` ``{"shape": name}`` or ``{"tendon": [m, m]}``,
-  ``cmd/reset`` (any payload: reset the estimator's hidden state): subscribed;
+  ``cmd/reset`` (any payload: reset the estimator's hidden state), ``cmd/reboot`` ``{"motor": role or ID}``
+  (reboot one motor, which clears its hardware error): subscribed;
 * ``alive``: a liveliness token; ``config``: a queryable answering the resolved config as JSON.
 
 ``state`` fields: ``seq`` (one per tick), ``t`` (Unix s), ``frame_points`` (12 × [x, y, z] m, compliance-centric
@@ -16,9 +17,12 @@ an estimate —, ``width`` (m, what mixing used) and ``width_origin`` (estimated
 (what the PID adds to the feed-forward, û − v̂), ``wheels`` {"left", "right"} (rim speed goals, m/s), ``winches``
 {"target", "goal"} ([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout,
 imu.stale, imu.stop, motors.read, motors.timeout, motors.busy, motors.hardware.<role>:<bits>,
-estimator.nonfinite, estimator.width, estimator.inputs). ``diag``: loop period / lateness / per-stage times
+estimator.nonfinite, estimator.width, estimator.inputs), ``timing`` (the previous tick's stage times, s: a tick's
+own publishing is timed after its state is sent). ``diag``: loop period / lateness / per-stage times
 (p50, p99, max of recent ticks, s), overruns and skipped deadlines, bus counters and motor health, IMU rate and
-link errors, estimator resets, command counts (received, rejected, clamped), fault tick counts, sd_notify.
+link errors, estimator resets, command counts (received, rejected, clamped), fault tick counts, sd_notify, the
+scheduling the loop got. Every field with its unit: README.md, "Telemetry and commands" (a test keeps the two in
+step).
 
 Zenoh runs callbacks on its own threads. A command callback only copies the payload and hands it to the event
 loop with ``call_soon_threadsafe``; parsing, validation and counting happen on the loop, so there is never a
@@ -44,7 +48,7 @@ log = logging.getLogger("goatd.daemon")
 STATE_SCHEMA: Final = "goatd.state/1"
 DIAG_SCHEMA: Final = "goatd.diag/1"
 PUBLISHED: Final = ("state", "sensors", "diag")
-COMMANDS: Final = ("cmd/vel", "cmd/morph", "cmd/reset")
+COMMANDS: Final = ("cmd/vel", "cmd/morph", "cmd/reset", "cmd/reboot")
 MAX_COMMAND_BYTES: Final = 4096
 """A command is a few dozen bytes; anything this large is not one and is refused unparsed."""
 
@@ -127,6 +131,16 @@ def parse_morph(payload: bytes) -> tuple[str | None, tuple[float, ...] | None]:
     if not isinstance(tendon, list) or len(tendon) != 2:
         raise CommandRejected(f'"tendon" must be two lengths [left, right] in m, found {tendon!r}')
     return None, tuple(_finite_number({"tendon": v}, "tendon") for v in tendon)
+
+
+def parse_reboot(payload: bytes) -> str | int:
+    """``{"motor": role}`` (``"wheel.front_left"``, ``"winch.right"``, ...) or ``{"motor": ID}`` -> the role or
+    the ID; whether that motor is on the bus is checked by the loop."""
+    obj = _object(payload, frozenset({"motor"}))
+    motor = obj.get("motor")
+    if isinstance(motor, str) or (isinstance(motor, int) and not isinstance(motor, bool)):
+        return motor
+    raise CommandRejected(f'"motor" must be a role such as "wheel.front_left" or a motor ID, found {motor!r}')
 
 
 # --- Zenoh --------------------------------------------------------------------------------------------------

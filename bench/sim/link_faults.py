@@ -1,0 +1,77 @@
+"""Faults of the links between the simulated robot and the daemon: the motor bus and the IMU's serial line.
+
+Physical faults (a tendon off, a weak wheel, a knock) belong to the robot and to scenarios
+(:class:`bench.sim.scenario.Fault`); these belong to the emulators behind the pseudo-terminals, so they exist
+only where the emulators do: in ``goatd sim``, commanded on ``goat/<robot.id>/sim/fault`` like the physical ones.
+A link fault is applied at once, from the caller's thread (the emulators' injectors are thread-safe).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.dynamixel.control_table import HARDWARE_ERROR_BITS
+from drivers.dynamixel.settings import MotorsSettings
+from drivers.fake.mti import FakeMti
+from drivers.fake.xm430 import FakeXM430Bus
+from drivers.interfaces import WHEELS, WINCHES
+from goatd.schema import setting
+
+MOTOR_ROLES = tuple(f"wheel.{w}" for w in WHEELS) + tuple(f"winch.{w}" for w in WINCHES)
+ERROR_NAMES = {name.removesuffix(" error").replace(" ", "_"): bit for bit, name in HARDWARE_ERROR_BITS.items()}
+"""Hardware Error Status bits by short name: input_voltage, overheating, motor_encoder, electrical_shock, overload."""
+
+
+@dataclass(frozen=True, slots=True)
+class HardwareErrorFault:
+    motor: str = setting(doc="which motor, by role", choices=MOTOR_ROLES)
+    error: str = setting(doc="which Hardware Error Status bit it raises", choices=tuple(ERROR_NAMES))
+
+
+@dataclass(frozen=True, slots=True)
+class LinkFault:
+    motors_silent: bool | None = setting(
+        None, doc="true: every motor stops answering (a broken TX line; goals still obeyed); false: they answer again"
+    )
+    hardware_error: HardwareErrorFault | None = setting(
+        None, doc="a motor raises a hardware error: torque off until it is rebooted, as on the XM430"
+    )
+    imu_mute_s: float | None = setting(
+        None, unit="s", doc="the IMU sends nothing for this long (its samples are lost), then streams on", gt=0.0, le=60
+    )
+    imu_bad_checksums: int | None = setting(None, doc="the next this many IMU frames fail their checksum", ge=1, le=1e4)
+
+    def problems(self) -> list[tuple[str, str]]:
+        given = [f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
+        if len(given) != 1:
+            names = ", ".join(f.name for f in dataclasses.fields(self))
+            return [("(link fault)", f"expected exactly one of {names}, found {given or 'none'}")]
+        return []
+
+
+def is_link_fault(data: Any) -> bool:
+    """Whether a fault message (already parsed JSON) names a link fault rather than a physical one."""
+    names = {f.name for f in dataclasses.fields(LinkFault)}
+    return isinstance(data, Mapping) and bool(data) and set(data) <= names
+
+
+def motor_id(motors: MotorsSettings, role: str) -> int:
+    kind, name = role.split(".", 1)
+    group = motors.wheels if kind == "wheel" else motors.winches
+    return int(getattr(group, name).id)
+
+
+def apply(fault: LinkFault, bus: FakeXM430Bus, mti: FakeMti, motors: MotorsSettings) -> None:
+    if fault.motors_silent is not None:
+        for role in MOTOR_ROLES:
+            bus.faults.silence(motor_id(motors, role), fault.motors_silent)
+    elif fault.hardware_error is not None:
+        bit = ERROR_NAMES[fault.hardware_error.error]
+        bus.faults.set_hardware_error(motor_id(motors, fault.hardware_error.motor), 1 << bit)
+    elif fault.imu_mute_s is not None:
+        mti.mute(fault.imu_mute_s)
+    elif fault.imu_bad_checksums is not None:
+        mti.bad_checksums(fault.imu_bad_checksums)
