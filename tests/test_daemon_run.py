@@ -23,7 +23,7 @@ import pytest
 import zenoh
 
 from bench.sim.process import sim_in_subprocess
-from drivers.dynamixel.control_table import REGISTERS
+from drivers.dynamixel.control_table import REGISTERS, VELOCITY_UNIT_RAD_S
 from drivers.dynamixel.link import MotorLink
 from drivers.interfaces import WHEELS, ImuSample, MotorSample, WheelState, WinchState
 from goatd import config
@@ -341,6 +341,10 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
             notify.close()
 
 
+def _stopped(state: dict[str, Any]) -> bool:
+    return state["wheels"]["left"] == state["wheels"]["right"] == 0.0
+
+
 @pytest.mark.timeout(60)
 def test_state_at_the_control_rate_with_estimates(rig: Rig) -> None:
     rig.wait_for("states", lambda s: s["seq"] >= 5, STATE_TIMEOUT_S)
@@ -358,7 +362,7 @@ def test_state_at_the_control_rate_with_estimates(rig: Rig) -> None:
     assert len(last["frame_points"]) == 12 and all(len(p) == 3 for p in last["frame_points"])
     assert 0.3 < last["width"] < 1.0  # the circle (0.70 m in the simulation)
     assert np.linalg.norm(last["gravity"]) == pytest.approx(1.0, abs=0.2)
-    assert last["wheels"] == {"left": 0.0, "right": 0.0}
+    assert _stopped(last)
 
 
 @pytest.mark.timeout(60)
@@ -382,12 +386,82 @@ def test_a_velocity_command_drives_the_robot_and_its_timeout_stops_it(rig: Rig) 
         # No more commands: after 0.5 s the wheels ramp to zero, flagged.
         stopped = rig.wait_for(
             "states",
-            lambda s: "cmd.timeout" in s["faults"] and s["wheels"] == {"left": 0.0, "right": 0.0},
+            lambda s: "cmd.timeout" in s["faults"] and _stopped(s),
             3.0,
         )
         assert stopped["cmd"] == {"lin": 0.0, "yaw": 0.0}
     finally:
         publisher.undeclare()  # type: ignore[no-untyped-call]
+
+
+class Driving:
+    """A velocity command repeated every 0.1 s on its own thread, as a teleoperator's would be."""
+
+    def __init__(self, rig: Rig, lin: float, yaw: float = 0.0) -> None:
+        self.publisher = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/vel")
+        self.payload = json.dumps({"lin": lin, "yaw": yaw})
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.wait(0.1):
+            self.publisher.put(self.payload)
+
+    def __enter__(self) -> Driving:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.publisher.undeclare()  # type: ignore[no-untyped-call]
+
+
+def _motor_registers(rig: Rig) -> dict[int, dict[str, int]]:
+    replies = list(rig.session.get(f"goat/{rig.robot}/sim/motors", timeout=5.0))
+    assert replies and replies[0].ok is not None
+    return {int(k): v for k, v in json.loads(replies[0].ok.payload.to_string()).items()}
+
+
+@pytest.mark.timeout(60)
+def test_a_velocity_command_becomes_the_wheel_goals_of_eqs_2_to_4_on_the_motors(rig: Rig) -> None:
+    lin, yaw = 0.15, 0.4
+    motors = config.loads("robot: {id: x}\n").motors
+    with Driving(rig, lin, yaw):
+        rig.wait_for("states", lambda s: s["cmd"] == {"lin": lin, "yaw": yaw} and not s["faults"], 10.0)
+        time.sleep(1.5)  # past the acceleration ramp
+        with rig.lock:
+            first = len(rig.states)
+        time.sleep(1.0)
+        asked_unix_s = time.time()
+        registers = _motor_registers(rig)
+        time.sleep(0.3)
+        with rig.lock:
+            states = rig.states[first:]
+    # Eqs. 2-3 give the command plus the PID's correction; eq. 4 mixes them at this tick's width.
+    healthy = [s for s in states if not s["faults"]]  # a loaded VM loses the odd read: those ticks hold at zero
+    assert len(healthy) >= 0.8 * len(states), [s["faults"] for s in states]
+    unlimited = [s for s in healthy if s["wheels"]["limited"] is None]
+    assert len(unlimited) >= 0.5 * len(healthy), [s["wheels"]["limited"] for s in healthy]
+    for s in unlimited:
+        u_lin, u_yaw = lin + s["pid"]["lin"], yaw + s["pid"]["yaw"]
+        half = 0.5 * s["width"] * u_yaw
+        assert s["wheels"]["left"] == pytest.approx(u_lin - half, abs=1e-12), s
+        assert s["wheels"]["right"] == pytest.approx(u_lin + half, abs=1e-12), s
+        assert s["width_origin"] == "estimated" and 0.3 < s["width"] < 1.0
+    # On the motors: each side's goal register is that side's rim speed, per wheel sign and radius.
+    # The PID moves the goals tick by tick: the register holds one of the goals sent around the query.
+    near = [s["wheels"] for s in states if abs(s["t"] - asked_unix_s) < 0.2]
+    assert near
+    quantum_m_s = VELOCITY_UNIT_RAD_S * motors.wheels.radius_m
+    for wheel in WHEELS:
+        m = getattr(motors.wheels, wheel)
+        goal_m_s = m.sign * registers[m.id]["goal_velocity"] * quantum_m_s
+        side = "left" if wheel.endswith("left") else "right"
+        sent = [w[side] for w in near]
+        assert min(sent) - quantum_m_s <= goal_m_s <= max(sent) + quantum_m_s, (wheel, goal_m_s, sent)
+        assert registers[m.id]["torque_enable"] == 1
+    assert all(w["right"] > w["left"] for w in near)  # positive yaw: counter-clockwise, the right side faster
 
 
 @pytest.mark.timeout(60)
@@ -456,29 +530,6 @@ def test_config_queryable_and_liveliness(rig: Rig) -> None:
     assert alive and alive[0].ok is not None
 
 
-class Driving:
-    """A velocity command repeated every 0.1 s on its own thread, as a teleoperator's would be."""
-
-    def __init__(self, rig: Rig, lin: float) -> None:
-        self.publisher = rig.session.declare_publisher(f"goat/{rig.robot}/cmd/vel")
-        self.payload = json.dumps({"lin": lin, "yaw": 0.0})
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        while not self.stop.wait(0.1):
-            self.publisher.put(self.payload)
-
-    def __enter__(self) -> Driving:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop.set()
-        self.thread.join(timeout=2)
-        self.publisher.undeclare()  # type: ignore[no-untyped-call]
-
-
 def _sim_fault(rig: Rig, fault: dict[str, Any]) -> None:
     rig.session.put(f"goat/{rig.robot}/sim/fault", json.dumps(fault))
 
@@ -494,7 +545,7 @@ def test_a_silent_bus_holds_the_wheels_at_zero_and_operation_resumes_when_it_ans
         resets = rig.wait_for("diags", lambda d: True, 3.0)["estimator"]["resets"]
         _sim_fault(rig, {"motors_silent": True})
         held = rig.wait_for("states", lambda s: {"motors.read", "motors.timeout"} & set(s["faults"]), 5.0)
-        assert held["wheels"] == {"left": 0.0, "right": 0.0} and held["frame_points"] is None
+        assert _stopped(held) and held["frame_points"] is None
         time.sleep(0.5)  # longer than daemon.estimator_gap_s
         assert rig.daemon.poll() is None
         _sim_fault(rig, {"motors_silent": False})
@@ -511,7 +562,7 @@ def test_a_hardware_error_stops_the_wheels_by_name_until_a_commanded_reboot(rig:
         rig.wait_for("states", _driving, 10.0)
         _sim_fault(rig, {"hardware_error": {"motor": "wheel.front_left", "error": "overload"}})
         stopped = rig.wait_for("states", lambda s: fault in s["faults"], 5.0)
-        assert stopped["wheels"] == {"left": 0.0, "right": 0.0}
+        assert _stopped(stopped)
         time.sleep(1.0)
         still = rig.latest()
         assert still is not None and fault in still["faults"]  # daemon.reboot_on_hardware_error is off

@@ -10,7 +10,8 @@ ground truth on ``goat/<robot.id>/mocap`` (see bench/sim/mocap.py), forwards a s
 commands on ``goat/<robot.id>/cmd/vel`` and ``cmd/morph``, and takes faults as JSON on
 ``goat/<robot.id>/sim/fault``: the scenario ``fault:`` syntax, e.g. ``{"detach_tendon": "left"}``, or a fault of
 the links (bench/sim/link_faults.py), e.g. ``{"motors_silent": true}``, ``{"imu_mute_s": 2}``,
-``{"hardware_error": {"motor": "wheel.front_left", "error": "overload"}}``. SIGTERM or
+``{"hardware_error": {"motor": "wheel.front_left", "error": "overload"}}``. A query on ``goat/<robot.id>/sim/motors``
+answers the emulated motors' goal, torque and hardware-error registers by ID, in motor units. SIGTERM or
 SIGINT ends it; ``--record-mocap`` then writes the take as a Motive CSV export, and the last stdout line is a
 JSON summary of how well real time was held.
 """
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
 
     session = None if args.no_zenoh else open_session(cfg.zenoh)
-    publisher = driver = subscriber = None
+    publisher = driver = subscriber = queryable = None
     recorder = MocapRecorder(rate_hz) if args.record_mocap else None
     try:
         if session is not None:
@@ -86,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"goatd sim: warning: {bridge.plant.radius_mismatch}", file=sys.stderr)
         if session is not None:
             subscriber = session.declare_subscriber(f"goat/{cfg.robot.id}/sim/fault", _fault_handler(bridge))
+            queryable = session.declare_queryable(f"goat/{cfg.robot.id}/sim/motors", _motors_handler(bridge))
         with bridge:
             print(f"motors: {bridge.motor_port}", flush=True)
             print(f"imu: {bridge.imu_port}", flush=True)
@@ -98,14 +100,31 @@ def run(args: argparse.Namespace) -> int:
         summary["mocap_frames"] = publisher.published if publisher is not None else len(recorder or ())
         print(json.dumps({"stats": summary}), flush=True)
     finally:
-        if subscriber is not None:
-            subscriber.undeclare()  # type: ignore[no-untyped-call]
+        for declared in (subscriber, queryable):
+            if declared is not None:
+                declared.undeclare()  # type: ignore[no-untyped-call]
         for closable in (driver, publisher):
             if closable is not None:
                 closable.close()
         if session is not None:
             session.close()  # type: ignore[no-untyped-call]
     return 0
+
+
+MOTOR_REGISTERS = ("goal_velocity", "goal_position", "torque_enable", "hardware_error_status")
+
+
+def _motors_handler(bridge: Any) -> Any:
+    """A Zenoh queryable: what the emulated motors hold now, in motor units, by ID (what the daemon really wrote)."""
+
+    def handle(query: Any) -> None:
+        motors = {
+            str(motor_id): {name: bridge.bus.register(motor_id, name) for name in MOTOR_REGISTERS}
+            for motor_id in bridge.plant.ids
+        }
+        query.reply(query.key_expr, json.dumps(motors))
+
+    return handle
 
 
 def _fault_handler(bridge: Any) -> Any:

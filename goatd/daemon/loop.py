@@ -288,13 +288,18 @@ class Controller:
             self.pid.reset()
             self.mixer.reset(0.0, 0.0)
             wheels = ZERO_WHEELS
-        elif stop:
-            self.pid.reset()
-            wheels = self.mixer.ramp_to_zero(dt_s).wheels_m_s
+            limited: str | None = None
         else:
-            correction = self.pid.update(self.cmd_lin_m_s, self.cmd_yaw_rad_s, est_lin, est_yaw, dt_s)
-            pid_lin, pid_yaw = correction.lin.correction, correction.yaw.correction
-            wheels = self.mixer.step(correction.lin.output, correction.yaw.output, reading.width_m, dt_s).wheels_m_s
+            if stop:
+                self.pid.reset()
+                command = self.mixer.ramp_to_zero(dt_s)
+            else:
+                correction = self.pid.update(self.cmd_lin_m_s, self.cmd_yaw_rad_s, est_lin, est_yaw, dt_s)
+                pid_lin, pid_yaw = correction.lin.correction, correction.yaw.correction
+                command = self.mixer.step(correction.lin.output, correction.yaw.output, reading.width_m, dt_s)
+            wheels = command.wheels_m_s
+            limits = [name for name, on in (("speed", command.saturated), ("accel", command.accel_limited)) if on]
+            limited = "+".join(limits) or None
 
         winches: tuple[float, float] | None = None
         if motors is not None:
@@ -325,7 +330,7 @@ class Controller:
             "width_origin": reading.origin,
             "cmd": {"lin": self.cmd_lin_m_s, "yaw": self.cmd_yaw_rad_s},
             "pid": {"lin": pid_lin, "yaw": pid_yaw},
-            "wheels": {"left": left_side, "right": right_side},
+            "wheels": {"left": left_side, "right": right_side, "limited": limited},
             "winches": {"target": list(self.winch_target_m), "goal": list(self.winch.values)},
             "faults": list(faults),
         }

@@ -14,8 +14,9 @@ Keys, all under ``goat/<robot.id>/``:
 frame), ``lin_vel`` ([3] m/s), ``ang_vel`` ([3] rad/s), ``gravity`` ([3] unit) — all four null on a tick without
 an estimate —, ``width`` (m, what mixing used) and ``width_origin`` (estimated / fixed / last_good / fallback),
 ``cmd`` {"lin" m/s, "yaw" rad/s} (the clamped command in effect; zero after a timeout), ``pid`` {"lin", "yaw"}
-(what the PID adds to the feed-forward, û − v̂), ``wheels`` {"left", "right"} (rim speed goals, m/s), ``winches``
-{"target", "goal"} ([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout,
+(what the PID adds to the feed-forward, û − v̂), ``wheels`` {"left", "right"} (rim speed goals, m/s) and
+"limited" (null, speed, accel or speed+accel: which limit changed eq. 4's mix), ``winches`` {"target", "goal"}
+([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout,
 imu.stale, imu.stop, motors.read, motors.timeout, motors.busy, motors.hardware.<role>:<bits>,
 estimator.nonfinite, estimator.width, estimator.inputs), ``timing`` (the previous tick's stage times, s: a tick's
 own publishing is timed after its state is sent). ``diag``: loop period / lateness / per-stage times
