@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long lint typecheck bench data train train-ablation eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench data train train-ablation eval closed-loop train-closed-loop sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -53,6 +53,19 @@ train-ablation: $(STAMP)
 # Table I on the held-out split: the estimator, the ablation and the classical baseline, with plots.
 eval: $(STAMP)
 	$(BIN)/goatd eval --model policy/goat_estimator.pt --ablation policy/goat_estimator_ungated.pt --data data/sim --out reports/eval --embed-metrics
+
+# The estimator trained with closed-loop driving as well (bench/mixes/closed_loop.yaml), its Table I, and the
+# closed-loop experiments run with it: about 20 minutes on 2 cores. Not the shipped estimator; see the README.
+train-closed-loop: $(STAMP)
+	$(BIN)/goatd data --mix closed_loop --out data/sim_closed_loop
+	$(BIN)/goatd train --data data/sim_closed_loop --patience 20 --out policy/goat_estimator_closed_loop.pt
+	$(BIN)/goatd eval --model policy/goat_estimator_closed_loop.pt --data data/sim_closed_loop --out reports/eval_closed_loop --embed-metrics
+	$(BIN)/python -m bench.closed_loop --estimator policy/goat_estimator_closed_loop.pt --out reports/closed_loop_trained
+
+# The paper's closed-loop experiments (yaw tracking with fixed / estimated W, with and without the PID; the broken
+# front-right wheel open and closed loop): the real daemon driving fresh simulated robots, about 4 minutes.
+closed-loop: $(STAMP)
+	$(BIN)/python -m bench.closed_loop --out reports/closed_loop
 
 # The simulated robot alone, in real time on two pseudo-terminals, for a daemon or goatd probe to open.
 sim: $(STAMP)

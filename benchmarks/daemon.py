@@ -24,19 +24,15 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import zenoh
 
-from bench.sim.process import sim_in_subprocess
-from goatd.zenoh_session import ZenohSettings, free_loopback_port, open_session
+from bench.sim.rig import Daemon, Simulator, daemon, simulator
 
 RATES_HZ = (20.0, 100.0)
 PRIORITIES = (0, 20)
 WARM_UP_S = 3.0
 MEASURE_S = 20.0
-START_TIMEOUT_S = 60.0
 STAGES = ("bus", "policy", "control", "publish", "tick", "lateness")
 
 
@@ -65,31 +61,8 @@ def _empty_loop(rate_hz: float, seconds: float) -> dict[str, float]:
     return {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99))}
 
 
-class _Listener:
-    def __init__(self, session: zenoh.Session, robot: str) -> None:
-        self.lock = threading.Lock()
-        self.states: list[dict[str, Any]] = []
-        self.diags: list[dict[str, Any]] = []
-        self._subs = [
-            session.declare_subscriber(f"goat/{robot}/state", self._add(self.states)),
-            session.declare_subscriber(f"goat/{robot}/diag", self._add(self.diags)),
-        ]
-
-    def _add(self, into: list[dict[str, Any]]) -> Any:
-        def on_sample(sample: zenoh.Sample) -> None:
-            message = json.loads(sample.payload.to_string())
-            with self.lock:
-                into.append(message)
-
-        return on_sample
-
-    def close(self) -> None:
-        for s in self._subs:
-            s.undeclare()  # type: ignore[no-untyped-call]
-
-
-def _drive(session: zenoh.Session, robot: str, stop: threading.Event) -> None:
-    publisher = session.declare_publisher(f"goat/{robot}/cmd/vel")
+def _drive(run: Daemon, robot: str, stop: threading.Event) -> None:
+    publisher = run.session.declare_publisher(f"goat/{robot}/cmd/vel")
     commands = [{"lin": 0.0, "yaw": 0.5}, {"lin": 0.0, "yaw": -0.5}, {"lin": 0.1, "yaw": 0.0}]
     started = time.monotonic()
     while not stop.wait(0.1):
@@ -97,65 +70,30 @@ def _drive(session: zenoh.Session, robot: str, stop: threading.Event) -> None:
     publisher.undeclare()  # type: ignore[no-untyped-call]
 
 
-def _one(tmp: Path, sim_ports: tuple[str, str], sim_endpoint: str, rate_hz: float, priority: int) -> dict[str, object]:
-    robot = "bench"
-    daemon_port = free_loopback_port()
-    cfg = tmp / f"daemon_{rate_hz:g}_{priority}.yaml"
-    cfg.write_text(
-        f"robot: {{id: {robot}}}\n"
-        f"control: {{rate_hz: {rate_hz}}}\n"
-        f"daemon: {{realtime_priority: {priority}}}\n"
-        f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{daemon_port}'], multicast_scouting: false}}\n"
-    )
-    session = open_session(
-        ZenohSettings(mode="peer", connect=(f"tcp/127.0.0.1:{daemon_port}", sim_endpoint), multicast_scouting=False)
-    )
-    listener = _Listener(session, robot)
-    stderr_path = tmp / "daemon.err"
-    motor_port, imu_port = sim_ports
-    with stderr_path.open("wb") as err:
-        daemon = subprocess.Popen(
-            [sys.executable, "-m", "goatd", "run", "--config", str(cfg), "--motor-port", motor_port,
-             "--imu-port", imu_port],
-            stdout=subprocess.DEVNULL,
-            stderr=err,
-        )  # fmt: skip
-    stop = threading.Event()
-    driver = threading.Thread(target=_drive, args=(session, robot, stop), daemon=True)
-    try:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while not listener.states:
-            if daemon.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"goatd run did not start: {stderr_path.read_text()[-2000:]}")
-            time.sleep(0.1)
+def _one(tmp: Path, sim: Simulator, rate_hz: float, priority: int) -> dict[str, object]:
+    config = f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}}}\n"
+    with daemon(tmp, sim, config, topics=("state", "diag")) as run:
+        stop = threading.Event()
+        driver = threading.Thread(target=_drive, args=(run, sim.robot, stop), daemon=True)
         driver.start()
-        time.sleep(WARM_UP_S)
-        with listener.lock:
-            first_seq = listener.states[-1]["seq"]
-        cpu0, wall0 = _cpu_s(daemon.pid), time.monotonic()
-        empty = subprocess.run(
-            [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(MEASURE_S)],
-            capture_output=True,
-            text=True,
-            timeout=MEASURE_S + 30.0,
-            check=True,
-        )
-        cpu1, wall1 = _cpu_s(daemon.pid), time.monotonic()
-        with listener.lock:
-            window = [s for s in listener.states if s["seq"] > first_seq + 1]
-            diag = listener.diags[-1] if listener.diags else {}
-    finally:
-        stop.set()
-        if driver.is_alive():
-            driver.join(timeout=2)
-        daemon.terminate()
         try:
-            daemon.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            daemon.kill()
-            daemon.wait(timeout=5)
-        listener.close()
-        session.close()  # type: ignore[no-untyped-call]
+            time.sleep(WARM_UP_S)
+            first_seq = run.messages("state")[-1]["seq"]
+            cpu0, wall0 = _cpu_s(run.process.pid), time.monotonic()
+            empty = subprocess.run(
+                [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(MEASURE_S)],
+                capture_output=True,
+                text=True,
+                timeout=MEASURE_S + 30.0,
+                check=True,
+            )
+            cpu1, wall1 = _cpu_s(run.process.pid), time.monotonic()
+            window = [s for s in run.messages("state") if s["seq"] > first_seq + 1]
+            diags = run.messages("diag")
+        finally:
+            stop.set()
+            driver.join(timeout=2)
+    diag = diags[-1] if diags else {}
     timings = [s["timing"] for s in window if s.get("timing")]
     ticks = window[-1]["seq"] - window[0]["seq"] + 1 if window else 0
     baseline = json.loads(empty.stdout)
@@ -180,19 +118,12 @@ def _one(tmp: Path, sim_ports: tuple[str, str], sim_endpoint: str, rate_hz: floa
 
 def run() -> list[dict[str, object]]:
     rows = []
-    sim_port = free_loopback_port()
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        sim_cfg = tmp / "sim.yaml"
-        sim_cfg.write_text(
-            "robot: {id: bench}\n"
-            f"zenoh: {{mode: peer, listen: ['tcp/127.0.0.1:{sim_port}'], multicast_scouting: false}}\n"
-        )
-        with sim_in_subprocess("--config", str(sim_cfg)) as sim:
+        with simulator(tmp, "bench") as sim:
             for rate_hz in RATES_HZ:
                 for priority in PRIORITIES:
-                    ports = (sim.motor_port, sim.imu_port)
-                    rows.append(_one(tmp, ports, f"tcp/127.0.0.1:{sim_port}", rate_hz, priority))
+                    rows.append(_one(tmp, sim, rate_hz, priority))
     # One row per figure reads better than a table 20 columns wide.
     return [
         {"figure": key, **{f"{r['rate Hz']:g} Hz, {r['scheduling']}": r[key] for r in rows}}

@@ -107,8 +107,9 @@ class MotorBus(ABC):
         :class:`drivers.errors.CommandError` and changes no goal."""
 
     @abstractmethod
-    def health(self) -> tuple[MotorHealth, ...]:
-        """Temperature, voltage and hardware error of every motor (several transactions: not for every tick)."""
+    def health(self, motor_ids: Sequence[int] | None = None) -> tuple[MotorHealth, ...]:
+        """Temperature, voltage and hardware error of these motors (default: every one), in bus order; a few
+        transactions per motor, so not for every tick, and a loop asks for one motor at a time."""
 
     @abstractmethod
     def reboot(self, motor_id: int) -> None:

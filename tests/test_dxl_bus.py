@@ -453,6 +453,12 @@ def test_hardware_error_is_reported_in_the_sample_and_cleared_by_reboot(fake: Fa
     assert health[21].name == "winch.left"
     assert health[11].hardware_error == ()
     assert health[11].input_voltage_v == pytest.approx(12.0)
+    fake.counts.reset()
+    (one,) = bus.health([21])  # one motor: three single-register reads, what a tick's spare time holds
+    assert one.motor_id == 21 and set(one.hardware_error) == {"overheating error", "overload error"}
+    assert dict(fake.counts()) == {"READ": 3}
+    with pytest.raises(ValueError, match="99"):
+        bus.health([99])
     bus.reboot(21)
     assert fake.register(21, "hardware_error_status") == 0
     assert fake.register(21, "torque_enable") == 1

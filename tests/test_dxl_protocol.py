@@ -228,4 +228,20 @@ def test_parser_only_ever_yields_packets_or_frame_errors(stream: bytes, chunks: 
 def test_valid_packet_after_garbage_is_recovered(garbage: bytes, frame: bytes) -> None:
     parser = PacketParser()
     out = parser.feed(garbage + frame) + parser.expire()
-    assert protocol.decode_packet(frame) in packets(out)
+    # The one way to lose it: a header in the garbage whose length reaches into the frame, with a CRC that
+    # happens to match over those bytes (1 in 65536). No parser of this protocol can tell that packet apart.
+    assert protocol.decode_packet(frame) in packets(out) or _valid_packet_across(garbage + frame, len(garbage))
+
+
+def _valid_packet_across(stream: bytes, boundary: int) -> bool:
+    for i in range(max(0, boundary - 2)):
+        if stream[i : i + 3] != b"\xff\xff\xfd" or len(stream) < i + 7:
+            continue
+        end = i + 7 + (stream[i + 5] | stream[i + 6] << 8)
+        if boundary < end <= len(stream):
+            try:
+                protocol.decode_packet(stream[i:end])
+            except FrameError:
+                continue
+            return True
+    return False

@@ -239,6 +239,15 @@ def test_mocap_on_zenoh_and_a_detached_tendon_commanded_from_outside(tmp_path: P
     # The take's clock is the simulation's: its length is the simulated time, frame by frame at the stated rate.
     assert take.times_s[-1] == pytest.approx(stats["simulated_s"], abs=0.02)
     assert np.nanmax(np.abs(take.positions_m)) < 3.0
+    # Zenoh frames are stamped by the moment they show, as a camera system stamps exposures: one frame period
+    # apart, however late the physics ran (a resync after a stall is the only jump, forward).
+    with lock:
+        stamps = np.diff([f["t"] for f in frames])
+        seqs = np.diff([f["seq"] for f in frames])
+    steady = stamps[seqs == 1]
+    assert np.median(steady) == pytest.approx(1.0 / 125.0, abs=1e-6)
+    assert np.mean(np.abs(steady - 1.0 / 125.0) < 1e-6) > 0.95, np.percentile(steady, [1, 50, 99])
+    assert steady.min() > 0.0
 
 
 def test_scenario_commands_go_out_on_zenoh_for_the_daemon(tmp_path: Path) -> None:

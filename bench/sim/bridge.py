@@ -158,6 +158,8 @@ class Bridge:
         self.mocap_rate_hz = 1.0 / (self._mocap_every * slice_s)
         self._mocap_frame = 0
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
+        self._unix_origin_s = time.time()
+        """Unix time of run time 0 on the wall clock (re-anchored after a resync): the mocap stamps' epoch."""
         self.stats = RealTimeStats()
 
     # --- lifecycle -----------------------------------------------------------------------------------------
@@ -203,6 +205,7 @@ class Bridge:
         if self.scenario is not None:
             end_s = min(end_s, self.scenario.duration_s)
         t0 = started = time.monotonic()
+        self._unix_origin_s = time.time() - self.run_time_s
         k = 0
         while not stop.is_set() and self.run_time_s < end_s:
             due = t0 + k * self.slice_s
@@ -215,6 +218,7 @@ class Bridge:
                 self.stats.resyncs += 1
                 t0, k = now, 0
                 lateness = 0.0
+                self._unix_origin_s = time.time() - self.run_time_s  # the lost time is a gap in the stamps
             self._slice()
             done = time.monotonic()
             st = self.stats
@@ -244,7 +248,10 @@ class Bridge:
         if self._mocap is not None:
             if self._mocap_frame % self._mocap_every == 0:
                 frame = self._mocap_frame // self._mocap_every
-                self._mocap(time.time(), frame, self.robot.marker_positions_m())
+                # Stamped with the moment the frame shows, on the simulation's clock anchored to the wall
+                # clock, as a camera system stamps its exposures: a slice run late (catching up after a
+                # stall) must not compress the stamps, or velocities from them come out too high.
+                self._mocap(self._unix_origin_s + self.run_time_s, frame, self.robot.marker_positions_m())
             self._mocap_frame += 1
 
     def _motor_noise(self, present: Mapping[int, MotorPresent]) -> dict[int, MotorPresent]:

@@ -34,7 +34,7 @@ from bench.model.params import DEFAULT
 from bench.model.shapes import SHAPES
 from bench.sim.mocap import ASSET_NAME
 from bench.sim.motors import SimMotorPlant
-from bench.sim.play import OpenLoopDriver, Player
+from bench.sim.play import ClosedLoopDriver, OpenLoopDriver, Player
 from bench.sim.robot import SimRobot
 from bench.sim.scenario import Event, Scenario
 from bench.sim.sensors import (
@@ -50,6 +50,7 @@ from bench.sim.sensors import (
 from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.mti import ImuTruth
 from goatd.config import to_dict
+from goatd.control.settings import ControlSettings, rim_speed_limit_m_s
 from goatd.formats.motive_csv import write_motive_csv
 from goatd.formats.robot_log import RobotLogWriter
 
@@ -126,7 +127,10 @@ def generate_run(
     imu_noise, motor_noise = ImuNoise(), MotorNoise()
     bias = ImuBias.draw(imu_noise, rng)
     burst = NoiseBurst()
-    driver = OpenLoopDriver(robot)
+    driver: OpenLoopDriver = OpenLoopDriver(robot)
+    if scenario.closed_loop:
+        control = ControlSettings()
+        driver = ClosedLoopDriver(robot, control, rim_speed_limit_m_s(control, motors.wheels), rng)
     player = Player(robot, scenario.timeline(seed), driver, burst)
 
     slices = round(scenario.duration_s / SLICE_S)
@@ -177,6 +181,9 @@ def generate_run(
                 if event.fault is not None:
                     fault_times.append({"run_t_s": run_t, "fault": _fault_name(event)})
             if k % per_tick == 0:
+                # The daemon's record holds the wheel command in effect when the tick starts (its own is decided
+                # after the estimator's step): log the same, the one before this update.
+                in_effect_m_s = driver.wheel_command_m_s
                 driver.update()
                 if logging:
                     present = noisy_present(plant.present(robot.readings()), rng, motor_noise, burst.factor(robot.t_s))
@@ -184,7 +191,9 @@ def generate_run(
                     writer.write(
                         "sensors",
                         robot_epoch + run_t,
-                        _sensors(seq, robot_epoch + run_t, imu_sample, run_t - imu_t, wheels, winches, driver),
+                        _sensors(
+                            seq, robot_epoch + run_t, imu_sample, run_t - imu_t, wheels, winches, driver, in_effect_m_s
+                        ),
                     )
                     seq += 1
             robot.advance(SLICE_S)
@@ -245,6 +254,7 @@ def _sensors(  # noqa: PLR0917 - one record's fields, all required
     wheels: Any,
     winches: Any,
     driver: OpenLoopDriver,
+    wheel_command_m_s: tuple[float, float],
 ) -> dict[str, Any]:
     return {
         "schema": "goatd.sensors/1",
@@ -260,7 +270,7 @@ def _sensors(  # noqa: PLR0917 - one record's fields, all required
             "age_s": imu_age_s,
         },
         "wheels": {
-            "command_m_s": list(driver.wheel_command_m_s),
+            "command_m_s": list(wheel_command_m_s),
             "velocity_m_s": [w.velocity_m_s for w in wheels],
             "current_a": [w.current_a for w in wheels],
         },

@@ -1,8 +1,9 @@
 """Plays a scenario's timeline against a :class:`SimRobot`: faults on the plant, commands to whoever drives.
 
 Faults always act on the plant here. Drive and morph commands go to a :class:`Driver`: the dataset generator
-drives the robot itself (:class:`OpenLoopDriver`, the paper's wheel mixing with the true width), while the
-hardware-in-the-loop bridge forwards them to the daemon, which drives the robot through the real bytes.
+drives the robot itself (:class:`OpenLoopDriver`, the paper's wheel mixing with the true width, or
+:class:`ClosedLoopDriver`, the daemon's PID and limits on the true velocities), while the hardware-in-the-loop
+bridge forwards them to the daemon, which drives the robot through the real bytes.
 """
 
 from __future__ import annotations
@@ -12,14 +13,21 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
+import numpy as np
+from numpy.typing import NDArray
+
 from bench.model.measure import motor_width_m
+from bench.model.mjcf import NAMES
 from bench.model.params import DEFAULT
 from bench.model.shapes import SHAPES
 from bench.sim.robot import SimRobot
 from bench.sim.scenario import Drive, Event, Fault, Scenario
 from bench.sim.sensors import NoiseBurst
 from drivers.interfaces import WHEELS, WINCHES
-from goatd.control.mixing import mix, to_wheels
+from goatd.control.mixing import WheelMixer, mix, to_wheels
+from goatd.control.pid import VelocityPid
+from goatd.control.settings import ControlSettings
+from policy.data.frame import EMA_TIME_CONSTANT_S, frame_from_keys
 
 
 class Driver(ABC):
@@ -69,6 +77,67 @@ class OpenLoopDriver(Driver):
         radius = self.robot.params.wheel_radius_m
         for k, rim in enumerate(to_wheels(left, right)):
             self.robot.set_wheel(k, rim / radius)
+
+
+class ClosedLoopDriver(OpenLoopDriver):
+    """The daemon's own control path on the true velocities: its feed-forward PID (eqs. 2-3) and its wheel mixer
+    (eq. 4 with the rim speed and acceleration limits), so that logs carry the wheel commands a robot under
+    ``goatd run`` sends, corrections included, and not only the open-loop mix of the scenario's command.
+
+    The measurement is what the estimator would give: the compliance-centric frame's forward speed and yaw rate
+    from the key markers (differenced over one control period, smoothed with the targets' 50 ms time constant),
+    plus white noise of the held-out estimator's size. W is the model's true width, as in the open loop.
+    """
+
+    def __init__(
+        self,
+        robot: SimRobot,
+        control: ControlSettings,
+        speed_limit_m_s: float,
+        rng: np.random.Generator,
+        *,
+        noise_lin_m_s: float = 0.02,
+        noise_yaw_rad_s: float = 0.02,
+    ) -> None:
+        super().__init__(robot)
+        self.period_s = control.period_s
+        self.pid = VelocityPid.from_settings(control)
+        self.mixer = WheelMixer.from_settings(control, speed_limit_m_s)
+        self._rng = rng
+        self._noise = (noise_lin_m_s, noise_yaw_rad_s)
+        self._alpha = 1.0 - math.exp(-self.period_s / EMA_TIME_CONSTANT_S)
+        self._pose: tuple[NDArray[np.float64], float] | None = None
+        self._measured = (0.0, 0.0)
+
+    def update(self) -> None:
+        lin, yaw = self._measure()
+        c = self.command
+        correction = self.pid.update(c.lin_m_s, c.yaw_rad_s, lin, yaw, self.period_s)
+        command = self.mixer.step(correction.lin.output, correction.yaw.output, self.width_m(), self.period_s)
+        self.wheel_command_m_s = (command.left_m_s, command.right_m_s)
+        radius = self.robot.params.wheel_radius_m
+        for k, rim in enumerate(command.wheels_m_s):
+            self.robot.set_wheel(k, rim / radius)
+
+    def _measure(self) -> tuple[float, float]:
+        keys = self.robot.marker_positions_m()[[NAMES.markers.index(k) for k in NAMES.key_markers]]
+        origin, rotation = frame_from_keys(keys[0], keys[1], keys[2], keys[3])
+        heading = math.atan2(rotation[1, 0], rotation[0, 0])
+        if self._pose is not None:
+            last_origin, last_heading = self._pose
+            raw_lin = float(np.dot(origin - last_origin, rotation[:, 0])) / self.period_s
+            raw_yaw = math.remainder(heading - last_heading, math.tau) / self.period_s
+            a = self._alpha
+            self._measured = (
+                self._measured[0] + a * (raw_lin - self._measured[0]),
+                self._measured[1] + a * (raw_yaw - self._measured[1]),
+            )
+        self._pose = (origin, heading)
+        noise_lin, noise_yaw = self._noise
+        return (
+            self._measured[0] + float(self._rng.normal(0.0, noise_lin)),
+            self._measured[1] + float(self._rng.normal(0.0, noise_yaw)),
+        )
 
 
 class Player:

@@ -150,6 +150,13 @@ class Scenario:
     start_tendon_m: tuple[float, ...] = setting((), unit="m", doc="or: tendon lengths [left, right] to start in")
     events: tuple[Event, ...] = setting((), doc="the timeline")
     teleop: Teleop | None = setting(None, doc="random teleoperation after the timeline's start")
+    closed_loop: bool = setting(
+        False,
+        doc=(
+            "the dataset generator drives through the daemon's PID and wheel limits on the true velocities, as the "
+            "robot under goatd run is driven (false: the open-loop mix of the command)"
+        ),
+    )
 
     def problems(self) -> list[tuple[str, str]]:
         found = []

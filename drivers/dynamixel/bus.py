@@ -238,11 +238,15 @@ class DynamixelBus(MotorBus):
         ]
         self._winch_writer.write(goals)
 
-    def health(self) -> tuple[MotorHealth, ...]:
+    def health(self, motor_ids: Sequence[int] | None = None) -> tuple[MotorHealth, ...]:
         self._require_open()
+        wanted = self.motor_ids if motor_ids is None else [i for i in self.motor_ids if i in set(motor_ids)]
+        unknown = set(motor_ids or ()) - set(self.motor_ids)
+        if unknown:
+            raise ValueError(f"motors {sorted(unknown)} are not on this bus (configured: {self.motor_ids})")
         report = []
         try:
-            for motor_id in self.motor_ids:
+            for motor_id in wanted:
                 status = self._read(motor_id, "hardware_error_status")
                 volts = self._read(motor_id, "present_input_voltage")
                 celsius = self._read(motor_id, "present_temperature")

@@ -54,12 +54,17 @@ def goatd_child(
         got = _read_lines(process.stdout.fileno(), lines, timeout_s)
         yield process, got + [""] * (lines - len(got))
     finally:
-        process.terminate()
-        try:
-            process.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(timeout=STOP_TIMEOUT_S)
+        terminate(process)
+
+
+def terminate(process: subprocess.Popen[bytes], timeout_s: float = STOP_TIMEOUT_S) -> int:
+    """SIGTERM, then SIGKILL if the child has not gone within ``timeout_s``; its exit status."""
+    process.terminate()
+    try:
+        return process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.wait(timeout=timeout_s)
 
 
 def _read_lines(fd: int, count: int, timeout_s: float) -> list[str]:

@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--epochs", type=int, default=80, help="at most this many epochs (early stopping)")
     parser.add_argument("--budget-s", type=float, default=12 * 60.0, help="wall-clock budget for training")
+    parser.add_argument(
+        "--patience", type=int, default=10, help="stop after this many epochs without a better validation loss"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
     manifest = read_manifest(args.data)
     runs = build_split(args.data, "train")
     print(f"goatd train: {len(runs)} training runs read in {time.monotonic() - started:.0f} s", file=sys.stderr)
-    settings = TrainSettings(seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s)
+    settings = TrainSettings(
+        seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s, patience=args.patience
+    )
     result = train(runs, settings, progress=print_progress)
     metadata = {
         "name": "goat belief encoder" + (" (ungated ablation)" if args.ungated else ""),

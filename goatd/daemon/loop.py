@@ -65,9 +65,10 @@ WINCH_WRITE_EPS_M = 1e-5
 """A winch goal that moved less than this (0.01 mm, below one encoder pulse on the spool) is not rewritten."""
 STATS_KEPT = 2000
 """Recent per-tick figures kept for the diag percentiles (20 s at 100 Hz)."""
-HEALTH_MIN_PERIOD_S = 0.04
-"""health() is ~18 single-motor transactions: only at loop periods with room for it behind the tick's write."""
 HEALTH_INTERVAL_S = 5.0
+"""Every motor's temperature, voltage and hardware error is read once in this time, one motor at a time: three
+single-motor transactions behind one tick's write, which leave the bus free before the next tick's read even at
+100 Hz (all six motors at once, ~18 transactions, held the bus past the next read at 20 Hz)."""
 
 
 class Estimator(Protocol):
@@ -422,9 +423,12 @@ class TickLoop:
         self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="goatd-bus")
         self._read_job: concurrent.futures.Future[MotorSample] | None = None
         self._write_job: concurrent.futures.Future[None] | None = None
-        self._health: tuple[MotorHealth, ...] = ()
+        self._health: dict[int, MotorHealth] = {}
         self._health_job: concurrent.futures.Future[tuple[MotorHealth, ...]] | None = None
         self._last_health_s = -math.inf
+        self._health_ids: list[int | None] = [*sorted(motor_names(bus))] or [None]
+        """One motor per health query, round robin; [None]: a bus without named motors, asked for all at once."""
+        self._health_next = 0
         self._last_reboot_s: dict[int, float] = {}
         self._last_error: str | None = None
         self._last_timing: dict[str, float] | None = None
@@ -547,9 +551,11 @@ class TickLoop:
         requests = self.controller.reboot_requests
         reboot = requests.pop(0) if requests else self._reboot_candidate(sample, now_s)
         self._write_job = self.executor.submit(self._write, tuple(wheels), winches, reboot)
-        if self.period_s >= HEALTH_MIN_PERIOD_S and now_s - self._last_health_s >= HEALTH_INTERVAL_S:
+        if now_s - self._last_health_s >= HEALTH_INTERVAL_S / len(self._health_ids):
             self._last_health_s = now_s
-            self._health_job = self.executor.submit(self.bus.health)
+            motor_id = self._health_ids[self._health_next % len(self._health_ids)]
+            self._health_next += 1
+            self._health_job = self.executor.submit(self.bus.health, None if motor_id is None else [motor_id])
             self._health_job.add_done_callback(self._health_done)
 
     def _write(self, wheels: tuple[float, ...], winches: tuple[float, float] | None, reboot: int | None) -> None:
@@ -595,7 +601,7 @@ class TickLoop:
     def _health_done(self, job: concurrent.futures.Future[tuple[MotorHealth, ...]]) -> None:
         # On the bus thread; a tuple assignment is atomic, diag reads whichever is there.
         if not job.cancelled() and job.exception() is None:
-            self._health = job.result()
+            self._health = {**self._health, **{h.motor_id: h for h in job.result()}}
 
     def _note_error(self, text: str) -> None:
         if text != self._last_error:
@@ -656,7 +662,7 @@ class TickLoop:
                         "input_voltage_v": h.input_voltage_v,
                         "hardware_error": list(h.hardware_error),
                     }
-                    for h in self._health
+                    for _, h in sorted(self._health.items())
                 ],
             },
             "imu": {
