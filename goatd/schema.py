@@ -35,3 +35,12 @@ def setting(
     if isinstance(default, type) and dataclasses.is_dataclass(default):
         return dataclasses.field(default_factory=default, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+def exactly_one_field(section: Any, label: str) -> list[tuple[str, str]]:
+    """A ``problems()`` for a section that is a choice: exactly one of its fields set (not None), the rest None."""
+    given = [f.name for f in dataclasses.fields(section) if getattr(section, f.name) is not None]
+    if len(given) == 1:
+        return []
+    names = ", ".join(f.name for f in dataclasses.fields(section))
+    return [(label, f"expected exactly one of {names}, found {given or 'none'}")]

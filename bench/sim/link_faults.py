@@ -18,7 +18,7 @@ from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.mti import FakeMti
 from drivers.fake.xm430 import FakeXM430Bus
 from drivers.interfaces import WHEELS, WINCHES
-from goatd.schema import setting
+from goatd.schema import exactly_one_field, setting
 
 MOTOR_ROLES = tuple(f"wheel.{w}" for w in WHEELS) + tuple(f"winch.{w}" for w in WINCHES)
 ERROR_NAMES = {name.removesuffix(" error").replace(" ", "_"): bit for bit, name in HARDWARE_ERROR_BITS.items()}
@@ -45,11 +45,7 @@ class LinkFault:
     imu_bad_checksums: int | None = setting(None, doc="the next this many IMU frames fail their checksum", ge=1, le=1e4)
 
     def problems(self) -> list[tuple[str, str]]:
-        given = [f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
-        if len(given) != 1:
-            names = ", ".join(f.name for f in dataclasses.fields(self))
-            return [("(link fault)", f"expected exactly one of {names}, found {given or 'none'}")]
-        return []
+        return exactly_one_field(self, "(link fault)")
 
 
 def is_link_fault(data: Any) -> bool:

@@ -17,7 +17,6 @@ The dataset generator plays the whole timeline itself; the hardware-in-the-loop 
 
 from __future__ import annotations
 
-import dataclasses
 import random
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from bench.model.shapes import SHAPES
 from drivers.interfaces import WHEELS, WINCHES
 from goatd.config import section, to_dict
 from goatd.errors import ConfigError
-from goatd.schema import setting
+from goatd.schema import exactly_one_field, setting
 
 SHAPE_NAMES: tuple[str, ...] = tuple(SHAPES)
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -81,11 +80,7 @@ class Fault:
     noise_burst: NoiseBurst | None = setting(None, doc="all sensors noisier for a while")
 
     def problems(self) -> list[tuple[str, str]]:
-        given = [f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
-        if len(given) != 1:
-            names = ", ".join(f.name for f in dataclasses.fields(self))
-            return [("(fault)", f"expected exactly one of {names}, found {given or 'none'}")]
-        return []
+        return exactly_one_field(self, "(fault)")
 
 
 @dataclass(frozen=True, slots=True)
