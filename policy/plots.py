@@ -32,7 +32,7 @@ import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from policy.data.frame import frame_points, width_m
+from policy.data.frame import ema, frame_points, width_m
 from policy.evaluate import EstimatorReport, RunResult, point_errors_m
 from policy.features import ANGULAR_VELOCITY_SLICE, FRAME_POINTS, RATE_HZ
 
@@ -235,17 +235,6 @@ def plot_morph(
     return out
 
 
-def ema(values: npt.ArrayLike, alpha: float) -> FloatArray:
-    """Causal EMA y_k = α x_k + (1 − α) y_{k−1}, started at the first value (as plotted in the paper)."""
-    x = np.asarray(values, dtype=np.float64)
-    y = np.empty_like(x)
-    acc = x[0] if x.shape[0] else 0.0
-    for k in range(x.shape[0]):
-        acc = alpha * x[k] + (1.0 - alpha) * acc
-        y[k] = acc
-    return y
-
-
 def plot_yaw(
     reports: Mapping[str, EstimatorReport], path: str | os.PathLike[str], scenario: str = YAW_SCENARIO
 ) -> Path | None:
@@ -259,7 +248,7 @@ def plot_yaw(
     fig = Figure(figsize=(11, 4.5), layout="constrained")
     ax: Axes = fig.subplots()
     ax.plot(t, _masked(run.targets[:, yaw], run.mask), color="black", lw=1.8, label="truth (mocap)")
-    imu = ema(run.inputs[:, 8], RAW_IMU_EMA_ALPHA)
+    imu = ema(run.inputs[:, 8], RAW_IMU_EMA_ALPHA, zero_phase=False)  # causal, as the paper plots it
     ax.plot(t, imu, color="tab:gray", lw=1.0, alpha=0.8, label=f"raw IMU z, EMA α = {RAW_IMU_EMA_ALPHA:g}")
     for role, report in reports.items():
         r = _find(report, scenario)
@@ -296,7 +285,6 @@ def plot_all(reports: Mapping[str, EstimatorReport], out_dir: str | os.PathLike[
 
 __all__: Sequence[str] = (
     "PeriodicSpline",
-    "ema",
     "plot_all",
     "plot_morph",
     "plot_shape",

@@ -17,6 +17,7 @@ from drivers.dynamixel.settings import MotorsSettings
 from goatd import cli
 from policy import evaluate
 from policy.data.build import RunData, build_split
+from policy.data.frame import ema
 from policy.evaluate import (
     COLUMN_HEADERS,
     METRICS,
@@ -32,7 +33,7 @@ from policy.evaluate import (
     width_m,
 )
 from policy.features import N_INPUTS, N_OUTPUTS
-from policy.plots import PeriodicSpline, ema, rod_curves
+from policy.plots import PeriodicSpline, rod_curves
 
 if TYPE_CHECKING:
     from policy.model import BeliefEncoder
@@ -298,7 +299,7 @@ def test_the_spline_through_a_circle_stays_on_it() -> None:
 
 
 def test_the_plotted_raw_imu_is_an_ema_of_0_3() -> None:
-    np.testing.assert_allclose(ema(np.array([1.0, 0.0, 0.0]), 0.3), [1.0, 0.7, 0.49])
+    np.testing.assert_allclose(ema(np.array([1.0, 0.0, 0.0]), 0.3, zero_phase=False), [1.0, 0.7, 0.49])
 
 
 # --- end to end ---------------------------------------------------------------------------------------------

@@ -390,6 +390,8 @@ def align(
     :class:`AlignmentError` (``"raise"``). Raises :class:`AlignmentError` as well when the recordings do not
     overlap at any offset in the window.
     """
+    # What every outcome records about the search, whichever offset it settles on.
+    searched = {"prior_offset_s": prior_offset_s, "mocap_start_unix_s": start_unix_s, "window_s": window_s}
     if manual_offset_s is not None:
         if not math.isfinite(manual_offset_s):
             raise AlignmentError(f"manual offset must be finite, got {manual_offset_s!r}")
@@ -397,13 +399,11 @@ def align(
             offset_s=float(manual_offset_s),
             method="manual",
             confident=True,
-            prior_offset_s=prior_offset_s,
-            mocap_start_unix_s=start_unix_s,
             correlation=math.nan,
             peak_ratio=math.nan,
             xcorr_offset_s=math.nan,
-            window_s=window_s,
             note=f"manual offset {manual_offset_s:+.3f} s",
+            **searched,
         )
     mocap = mocap_motion(targets, start_unix_s)
     found = cross_correlate(robot_motion(arrays), mocap, center_s=prior_offset_s, window_s=window_s)
@@ -418,18 +418,10 @@ def align(
         f"{found.peak_ratio:.2f}× the best outside its lobe, over {found.overlap_s:.1f} s, "
         f"motion {motion:.4f} m/s"
     )
+    found_fields = {"correlation": found.peak, "peak_ratio": found.peak_ratio, "xcorr_offset_s": found.offset_s}
     if good:
         return Alignment(
-            offset_s=found.offset_s,
-            method="xcorr",
-            confident=True,
-            prior_offset_s=prior_offset_s,
-            mocap_start_unix_s=start_unix_s,
-            correlation=found.peak,
-            peak_ratio=found.peak_ratio,
-            xcorr_offset_s=found.offset_s,
-            window_s=window_s,
-            note=summary,
+            offset_s=found.offset_s, method="xcorr", confident=True, note=summary, **found_fields, **searched
         )
     why = (
         f"low confidence ({summary}; needs peak ≥ {min_correlation}, ratio ≥ {min_peak_ratio}, "
@@ -441,11 +433,7 @@ def align(
         offset_s=prior_offset_s,
         method="prior",
         confident=False,
-        prior_offset_s=prior_offset_s,
-        mocap_start_unix_s=start_unix_s,
-        correlation=found.peak,
-        peak_ratio=found.peak_ratio,
-        xcorr_offset_s=found.offset_s,
-        window_s=window_s,
         note=f"{why}; fell back to the clock prior {prior_offset_s:+.3f} s",
+        **found_fields,
+        **searched,
     )
