@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long lint typecheck bench data train train-ablation eval closed-loop train-closed-loop live-eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,10 +25,10 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 # The timing-sensitive suite runs alone; the long physics runs then share every core among themselves, for
-# three simulated minutes of every scenario (about 4 minutes on 2 cores). make test-long runs the full ten.
+# two simulated minutes of every scenario (about 6 minutes on 2 cores). make test-long runs the full ten.
 test: lint typecheck
 	$(BIN)/python -m pytest -q -m "not long"
-	GOATD_STABILITY_S=180 $(BIN)/python -m pytest -q -m long -n auto
+	GOATD_STABILITY_S=120 $(BIN)/python -m pytest -q -m long -n auto
 
 # Every scenario for ten simulated minutes (the simulator's stability criterion): about 13 minutes on 2 cores.
 test-long: $(STAMP)
@@ -37,36 +37,52 @@ test-long: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
 
-# Simulated training and held-out data (bench/mixes/default.yaml) into data/sim/; a few minutes on 2 cores.
+# Simulated training and held-out data (bench/mixes/randomised.yaml: the paper's mix with every run randomised,
+# closed-loop teleoperation, and the held-out split with the unforeseen faults) into data/sim/; about 40 minutes
+# on 2 cores. make data-nominal makes the paper's mix alone (bench/mixes/default.yaml) in about 6.
 data: $(STAMP)
-	$(BIN)/goatd data --mix default --out data/sim
+	$(BIN)/goatd data --mix randomised --out data/sim
 
-# The shipped estimator (policy/goat_estimator.pt) from make data's output, its held-out figures written into
-# its metadata: about 5 minutes on 2 cores (budget 12).
+data-nominal: $(STAMP)
+	$(BIN)/goatd data --mix default --out data/sim_nominal
+
+# The shipped estimator (policy/goat_estimator.pt) from make data's output by DAgger: round 0 on data/sim, then
+# DAGGER_ROUNDS rounds of rollouts (bench/mixes/rollouts.yaml, the daemon's PID driving on the previous round's
+# estimator) added to the training set; its held-out figures written into its metadata. About 12 minutes a round
+# on 2 cores, round 0 included.
+DAGGER_ROUNDS ?= 1
+DAGGER := data/dagger
 train: $(STAMP)
-	$(BIN)/goatd train --data data/sim --out policy/goat_estimator.pt
+	$(BIN)/goatd train --data data/sim --patience 20 --out $(DAGGER)/round0.pt
+	@sets="--data data/sim"; for r in $$(seq 1 $(DAGGER_ROUNDS)); do \
+	  $(BIN)/goatd data --mix rollouts --estimator $(DAGGER)/round$$((r - 1)).pt --out $(DAGGER)/rollouts$$r || exit 1; \
+	  sets="$$sets --data $(DAGGER)/rollouts$$r"; \
+	  $(BIN)/goatd train $$sets --patience 20 --out $(DAGGER)/round$$r.pt || exit 1; \
+	done
+	cp $(DAGGER)/round$(DAGGER_ROUNDS).pt policy/goat_estimator.pt
 	$(BIN)/goatd eval --model policy/goat_estimator.pt --data data/sim --out reports/eval --embed-metrics
 
-# The same network without the belief encoder's gate, on the same data, for the ablation in the evaluation.
+# The same network without the belief encoder's gate, on the same data as make train's last round, for the
+# ablation in the evaluation (its unforeseen tendon faults above all).
 train-ablation: $(STAMP)
-	$(BIN)/goatd train --data data/sim --ungated --out policy/goat_estimator_ungated.pt
+	$(BIN)/goatd train --data data/sim $$(for r in $$(seq 1 $(DAGGER_ROUNDS)); do echo --data $(DAGGER)/rollouts$$r; done) --patience 20 --ungated --out policy/goat_estimator_ungated.pt
 
 # Table I on the held-out split: the estimator, the ablation and the classical baseline, with plots.
 eval: $(STAMP)
 	$(BIN)/goatd eval --model policy/goat_estimator.pt --ablation policy/goat_estimator_ungated.pt --data data/sim --out reports/eval --embed-metrics
 
-# The estimator trained with closed-loop driving as well (bench/mixes/closed_loop.yaml), its Table I, and the
-# closed-loop experiments run with it: about 20 minutes on 2 cores. Not the shipped estimator; see the README.
-train-closed-loop: $(STAMP)
-	$(BIN)/goatd data --mix closed_loop --out data/sim_closed_loop
-	$(BIN)/goatd train --data data/sim_closed_loop --patience 20 --out policy/goat_estimator_closed_loop.pt
-	$(BIN)/goatd eval --model policy/goat_estimator_closed_loop.pt --data data/sim_closed_loop --out reports/eval_closed_loop --embed-metrics
-	$(BIN)/python -m bench.closed_loop --estimator policy/goat_estimator_closed_loop.pt --out reports/closed_loop_trained
-
-# The paper's closed-loop experiments (yaw tracking with fixed / estimated W, with and without the PID; the broken
-# front-right wheel open and closed loop): the real daemon driving fresh simulated robots, about 4 minutes.
+# The paper's closed-loop experiments (yaw tracking with fixed / estimated W, without the PID and with its paper
+# and tuned profiles; two broken wheels open loop, closed loop with either profile and with heading hold, up to
+# 40 s each): the real daemon driving fresh simulated robots, 3 noise seeds, about 25 minutes on 2 cores, into
+# reports/closed_loop/. Exits 0 with targets missed (the report says which); --strict exits 1 instead.
 closed-loop: $(STAMP)
-	$(BIN)/python -m bench.closed_loop --out reports/closed_loop
+	$(BIN)/python -m bench.closed_loop --seeds 1 2 3 --out reports/closed_loop
+
+# A seeded tuning run of the yaw loop's gains on the closed-loop experiments (bench/tune.py): about 16 scored
+# candidate-seed pairs, each a yaw-tracking and a broken-wheel run, about 15 minutes on 2 cores, into
+# reports/tune/; it prints the winner for goatd/control/gains.py's tuned profile.
+tune: $(STAMP)
+	$(BIN)/python -m bench.tune --seeds 1 2 3 --search-seed 0 --out reports/tune
 
 # The estimator measured live: goatd run on goatd sim through a scripted drive (yaw in place, straight, a knock,
 # a broken wheel, a morph), scored per segment against the simulated motion capture, 3 seeds, into reports/live/.

@@ -1,23 +1,33 @@
 """The paper's closed-loop experiments (§IV-C) on the simulated GOAT, with the real daemon in the loop.
 
-``python -m bench.closed_loop`` (``make closed-loop``): each run is a fresh ``goatd sim`` and a ``goatd run``
-with one of the paper's configurations, commanded over Zenoh as an operator would; ground truth is the
-simulator's motion capture, reduced to the compliance-centric frame exactly as the training targets are
-(:func:`policy.data.frame.frame_from_keys`).
+``python -m bench.closed_loop`` (``make closed-loop``): each run is a fresh ``goatd sim`` (its noise seed one of
+``--seeds``) and a ``goatd run`` with one configuration (and the live evaluation's wider motor-reply timeouts,
+bench.live_eval.LINK_YAML: a busy host must not starve the estimator of readings), commanded over Zenoh as an
+operator would; ground truth is the simulator's motion capture, reduced to the compliance-centric frame exactly
+as the training targets are (:func:`policy.data.frame.frame_from_keys`). Every variant runs once per seed; a cell
+of the report is the mean over the seeds with its spread (min–max), the per-seed values are in the JSON.
 
 * **Yaw tracking** (paper Fig. "yaw rate"): the circle commanded to turn in place at ``YAW_COMMAND_RAD_S`` with
   (1) a constant width of 0.5 m (the rover's) and no PID, (2) the estimated width and no PID, (3) the estimated
-  width and the PID with the paper's gains, and (4), ours, the same with stiffer yaw gains. The figure is the
-  steady-state error: the command minus the true yaw rate, averaged over the last ``YAW_SCORED_S`` of the turn.
-  The paper: 0.45, 0.31 and 0.11 rad/s.
-* **Broken wheel** (paper Figs. "top view" and "ghost robots"): the rover commanded straight ahead at 0.4 m/s
-  with the front-right wheel delivering 75 % of its goal (the simulator's ``wheel_scale`` fault), open loop
-  (PID off) and closed loop (PID on: the paper's gains, then the stiffer yaw gains). The figure is the distance
-  travelled along the start heading before the robot is ``OFF_COURSE_M`` off the start line (or at the end of
-  the run, if it never is). The paper: 300 % farther closed loop, outdoors.
+  width and the PID with ``control.profile: paper`` and (4) with ``control.profile: tuned``
+  (goatd/control/gains.py). The figure is the steady-state error: the command minus the true yaw rate, averaged
+  over the last ``yaw_scored_s`` of the turn. The paper: 0.45, 0.31 and 0.11 rad/s.
+* **Broken wheel** (paper Figs. "top view" and "ghost robots"): the rover commanded straight ahead at
+  ``FORWARD_M_S`` with one wheel delivering a share of its goal (the simulator's ``wheel_scale`` fault; two
+  faults, ``FAULTS``), open loop (PID off), closed loop with the paper's and the tuned profile, and closed loop
+  with the paper's profile and ``control.heading_hold``. The figure is the distance travelled along the start
+  heading before the robot is ``OFF_COURSE_M`` off the start line (or at the end of the run, if it never is).
+  Every variant drives for up to ``wheel_s`` (40 s), and a run ends ``OFF_COURSE_TAIL_S`` after the robot went
+  off course: the figure is fixed by then. The paper: 300 % farther closed loop, outdoors.
 
+The targets (bench/closed_loop_report.py) are judged on the mean over the seeds, heading hold's on every seed.
 Writes ``closed_loop.md``, ``closed_loop.json`` and ``closed_loop.png`` to ``--out`` (default
-``reports/closed_loop``).
+``reports/closed_loop``). ``--quick`` runs one seed, short drives and a subset of the variants: the test suite's
+check that the experiments run end to end, not a measurement.
+
+Exit status: 0 when the experiments ran, targets met or not (the report says which were missed); 1 when the
+simulator or the daemon did not come up or died (the tail of its stderr is printed), and with ``--strict`` when a
+target is missed or was not run; 2 for bad arguments.
 """
 
 from __future__ import annotations
@@ -28,54 +38,106 @@ import math
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
-from matplotlib.figure import Figure
 
-from bench.sim.rig import Daemon, Operator, daemon, simulator
+from bench.closed_loop_report import markdown, plot, summarise
+from bench.live_eval import LINK_YAML
+from bench.sim.rig import Daemon, Operator, RigError, daemon, simulator
 from bench.sim.truth import Estimates, Track, estimates_from_states, track_from_mocap
+from goatd.base import jsonsafe
+from goatd.base.revision import git_revision
+from goatd.daemon import DaemonSettings
 
 YAW_COMMAND_RAD_S = 0.8
-YAW_TURN_S = 20.0
-YAW_SCORED_S = 12.0
-"""The circle's yaw in place is uneven (per-second means wander ±0.2 rad/s): score a long steady stretch."""
 FORWARD_M_S = 0.4
-FORWARD_S = 25.0
 OFF_COURSE_M = 0.5
+OFF_COURSE_TAIL_S = 2.0
+"""A broken-wheel run goes on this long after the robot went off course (for the plot), then ends."""
 SETTLE_S = 1.5
 """Still, after the daemon is up: the estimator's hidden state warms up on a robot at rest."""
+CHECK_S = 0.5
+"""How often a run checks that the simulator and the daemon still run (and a broken-wheel run its course)."""
+MIN_FRAMES = 20
+"""Fewer motion-capture frames than this in a scored window: the run has no ground truth (RigError)."""
+TRACE_HZ = 25.0
+"""Rate of the traces and paths kept in the JSON (the motion capture's 100 Hz, decimated)."""
 ROBOT = "exp"
 
-FloatArray = npt.NDArray[np.float64]
+
+@dataclass(frozen=True, slots=True)
+class Durations:
+    """How long each experiment drives, s."""
+
+    yaw_turn_s: float
+    yaw_scored_s: float
+    """The last this much of the turn is scored: the circle's yaw in place is uneven (per-second means wander
+    ±0.2 rad/s), so a long steady stretch."""
+    wheel_s: float
+    """Longest broken-wheel drive (heading hold's target: never off course in it)."""
+
+
+FULL = Durations(yaw_turn_s=20.0, yaw_scored_s=12.0, wheel_s=40.0)
+QUICK = Durations(yaw_turn_s=5.0, yaw_scored_s=2.0, wheel_s=5.0)
 
 
 @dataclass(frozen=True, slots=True)
 class Variant:
+    key: str
     name: str
-    control_yaml: str
-    """The daemon's ``control:`` section for this variant (flow style)."""
+    control: Mapping[str, Any] = field(default_factory=dict)
+    """The daemon's ``control:`` section for this variant."""
+
+    @property
+    def control_yaml(self) -> str:
+        return f"control: {json.dumps(dict(self.control))}\n"  # JSON is YAML's flow style
 
 
-STIFF = "{kp: 2.0, ki: 0.1, kd: 0.01, integral_limit: 0.5}"
-"""Not the paper's: yaw gains of our own choosing (the paper's are 1 / 0.01 / 0.01), to show what the loop allows."""
+def closed(profile: str = "paper", **more: Any) -> dict[str, Any]:
+    """The ``control:`` section of the estimated W and the PID with a gain profile, and any other keys."""
+    return {"width_mode": "estimated", "pid_enabled": True, "profile": profile, **more}
 
+
+OPEN = {"width_mode": "estimated", "pid_enabled": False}
 YAW_VARIANTS = (
-    Variant("fixed W 0.5 m, no PID", "{width_mode: fixed, fixed_width_m: 0.5, pid_enabled: false}"),
-    Variant("estimated W, no PID", "{width_mode: estimated, pid_enabled: false}"),
-    Variant("estimated W + PID", "{width_mode: estimated, pid_enabled: true}"),
-    Variant("estimated W + PID, stiffer yaw gains", "{width_mode: estimated, pid_enabled: true, yaw: " + STIFF + "}"),
+    Variant("fixed_w", "fixed W 0.5 m, no PID", {"width_mode": "fixed", "fixed_width_m": 0.5, "pid_enabled": False}),
+    Variant("estimated_w", "estimated W, no PID", OPEN),
+    Variant("pid_paper", "estimated W + PID, paper profile", closed("paper")),
+    Variant("pid_tuned", "estimated W + PID, tuned profile", closed("tuned")),
 )
 WHEEL_VARIANTS = (
-    Variant("open loop (no PID)", "{width_mode: estimated, pid_enabled: false}"),
-    Variant("closed loop (estimated W + PID)", "{width_mode: estimated, pid_enabled: true}"),
-    Variant("closed loop, stiffer yaw gains", "{width_mode: estimated, pid_enabled: true, yaw: " + STIFF + "}"),
+    Variant("open_loop", "open loop (no PID)", OPEN),
+    Variant("pid_paper", "closed loop, paper profile", closed("paper")),
+    Variant("pid_tuned", "closed loop, tuned profile", closed("tuned")),
+    Variant("heading_hold", "closed loop, paper profile + heading hold", closed("paper", heading_hold=True)),
 )
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    key: str
+    wheel: str
+    factor: float
+
+    @property
+    def what(self) -> str:
+        return f"{self.wheel.replace('_', '-')} wheel at {100 * self.factor:.0f} %"
+
+    @property
+    def message(self) -> dict[str, Any]:
+        """The simulator's ``sim/fault`` message."""
+        return {"wheel_scale": {"wheel": self.wheel, "factor": self.factor}}
+
+
+FAULTS = (Fault("front_right_0.75", "front_right", 0.75), Fault("rear_left_0.6", "rear_left", 0.6))
+QUICK_YAW = ("pid_paper",)
+QUICK_WHEEL = {"front_right_0.75": ("heading_hold",)}
+"""--quick's subset: one yaw variant, one fault with heading hold."""
 
 
 # --- ground truth (bench/sim/truth.py reduces the motion capture) --------------------------------------------
@@ -85,6 +147,8 @@ def steady_yaw_error(track: Track, command_rad_s: float, start_s: float, end_s: 
     """(command − mean true yaw rate, mean true yaw rate) over [start_s, end_s] (Unix s). The mean rate is the
     least-squares slope of the heading: a time average, whatever the spacing of the frames."""
     window = (track.t_s >= start_s) & (track.t_s <= end_s)
+    if window.sum() < MIN_FRAMES:
+        raise RigError(f"{int(window.sum())} motion-capture frames in the scored window: no ground truth")
     slope = float(np.polyfit(track.t_s[window] - start_s, track.heading_rad[window], 1)[0])
     return command_rad_s - slope, slope
 
@@ -100,11 +164,15 @@ class Travel:
     lateral_end_m: float
     heading_change_deg: float
     duration_s: float
+    max_lateral_m: float
+    """Largest distance from the start line over the whole window (the lateral drift), m."""
 
 
 def travel_before_off_course(track: Track, start_s: float, end_s: float, off_course_m: float) -> Travel:
     """How far the robot got along its start heading before it was ``off_course_m`` off the start line."""
     window = (track.t_s >= start_s) & (track.t_s <= end_s)
+    if window.sum() < MIN_FRAMES:
+        raise RigError(f"{int(window.sum())} motion-capture frames in the drive: no ground truth")
     xy, heading, t = track.xy_m[window], track.heading_rad[window], track.t_s[window]
     h0 = heading[0]
     forward = np.array([math.cos(h0), math.sin(h0)])
@@ -121,164 +189,211 @@ def travel_before_off_course(track: Track, start_s: float, end_s: float, off_cou
         lateral_end_m=float(lateral[k]),
         heading_change_deg=math.degrees(float(heading[k] - h0)),
         duration_s=float(t[k] - t[0]),
+        max_lateral_m=float(np.max(np.abs(lateral))),
     )
+
+
+def _decimated(t_s: np.ndarray) -> np.ndarray:
+    """Indices of frames, about TRACE_HZ of them a second."""
+    step = max(1, round(1.0 / (TRACE_HZ * float(np.median(np.diff(t_s)))))) if len(t_s) > 1 else 1
+    return np.arange(0, len(t_s), step)
 
 
 # --- the runs ----------------------------------------------------------------------------------------------------
 
 
+def _wait(run: Daemon, seconds: float) -> None:
+    """Sleep ``seconds``; RigError as soon as the simulator or the daemon has exited."""
+    deadline = time.time() + seconds
+    while (left := deadline - time.time()) > 0:
+        run.check_running()
+        time.sleep(min(CHECK_S, left))
+    run.check_running()
+
+
 @contextmanager
-def _robot(tmp: Path, shape: str, variant: Variant, estimator: Path | None) -> Iterator[tuple[Daemon, Operator]]:
+def _robot(
+    tmp: Path, shape: str, variant: Variant, seed: int, estimator: Path | None
+) -> Iterator[tuple[Daemon, Operator]]:
     scenario = tmp / f"hold_{shape}.yaml"
     scenario.write_text(f"name: hold_{shape}\nkind: static\nduration_s: 600\nstart_shape: {shape}\n")
-    config = f"control: {variant.control_yaml}\n"
+    config = LINK_YAML + variant.control_yaml
     if estimator is not None:
         config += f"daemon: {{estimator: {json.dumps(str(estimator.resolve()))}}}\n"
     with (
-        simulator(tmp, ROBOT, "--scenario", str(scenario)) as sim,
+        simulator(tmp, ROBOT, "--scenario", str(scenario), "--seed", str(seed)) as sim,
         daemon(tmp, sim, config) as run,
         Operator(run.session, ROBOT) as operator,
     ):
-        time.sleep(SETTLE_S)
+        _wait(run, SETTLE_S)
         yield run, operator
 
 
-def _estimated(estimates: Estimates, start_s: float, end_s: float) -> tuple[float, float]:
-    """Mean estimated yaw rate and width over a window (ticks with an estimate)."""
-    window = estimates.window(start_s, end_s)
-    return float(np.mean(estimates.ang_vel_rad_s[window, 2])), float(np.mean(estimates.width_m[window]))
+def _coverage(estimates: Estimates, start_s: float, end_s: float) -> float:
+    """Share of the daemon's ticks within [start_s, end_s] that had an estimate (a busy host loses some)."""
+    ticks = (estimates.t_s >= start_s) & (estimates.t_s <= end_s)
+    return float(estimates.window(start_s, end_s).sum() / ticks.sum()) if ticks.any() else math.nan
 
 
-def yaw_run(tmp: Path, variant: Variant, estimator: Path | None = None) -> dict[str, Any]:
-    with _robot(tmp, "circle", variant, estimator) as (run, operator):
+def yaw_run(
+    tmp: Path, variant: Variant, seed: int, *, estimator: Path | None = None, durations: Durations = FULL
+) -> dict[str, Any]:
+    """The circle turning in place at YAW_COMMAND_RAD_S under ``variant``, on a simulator of noise seed ``seed``."""
+    with _robot(tmp, "circle", variant, seed, estimator) as (run, operator):
         operator.command = (0.0, YAW_COMMAND_RAD_S)
         start = time.time()
-        time.sleep(YAW_TURN_S)
+        _wait(run, durations.yaw_turn_s)
         end = time.time()
         operator.command = (0.0, 0.0)
         time.sleep(0.5)
         frames, states = run.messages.all("mocap"), run.messages.all("state")
     track = track_from_mocap(frames)
-    error, true_rate = steady_yaw_error(track, YAW_COMMAND_RAD_S, end - YAW_SCORED_S, end)
-    est_rate, width = _estimated(estimates_from_states(states), end - YAW_SCORED_S, end)
+    scored = end - durations.yaw_scored_s
+    error, true_rate = steady_yaw_error(track, YAW_COMMAND_RAD_S, scored, end)
+    estimates = estimates_from_states(states)
+    window = estimates.window(scored, end)
     rate = track.yaw_rate_rad_s()
-    keep = (track.t_s >= start - 1.0) & (track.t_s <= end + 0.5)
+    keep = np.flatnonzero((track.t_s >= start - 1.0) & (track.t_s <= end + 0.5))
+    keep = keep[_decimated(track.t_s[keep])]
     return {
-        "variant": variant.name,
+        "variant": variant.key,
+        "seed": seed,
         "steady_error_rad_s": error,
+        "abs_error_rad_s": abs(error),
         "true_yaw_rate_rad_s": true_rate,
-        "estimated_yaw_rate_rad_s": est_rate,
-        "width_used_m": width,
-        "trace": {"t_s": (track.t_s[keep] - start).tolist(), "yaw_rate_rad_s": rate[keep].tolist()},
+        "estimated_yaw_rate_rad_s": float(np.mean(estimates.ang_vel_rad_s[window, 2])) if window.any() else math.nan,
+        "width_used_m": float(np.mean(estimates.width_m[window])) if window.any() else math.nan,
+        "estimated_share": _coverage(estimates, scored, end),
+        "trace": {
+            "t_s": np.round(track.t_s[keep] - start, 3).tolist(),
+            "yaw_rate_rad_s": np.round(rate[keep], 4).tolist(),
+        },
     }
 
 
-def broken_wheel_run(tmp: Path, variant: Variant, estimator: Path | None = None) -> dict[str, Any]:
-    with _robot(tmp, "rover", variant, estimator) as (run, operator):
-        run.session.put(
-            f"goat/{ROBOT}/sim/fault", json.dumps({"wheel_scale": {"wheel": "front_right", "factor": 0.75}})
-        )
+def _off_course_since(frames: Sequence[Mapping[str, Any]], start_s: float, now_s: float) -> float | None:
+    """How long ago (s) the robot went OFF_COURSE_M off its start line in the frames since ``start_s``; None if
+    it has not (or too few frames came yet)."""
+    recent = [f for f in frames if f["t"] >= start_s]
+    if len(recent) < MIN_FRAMES:
+        return None
+    track = track_from_mocap(recent)
+    if len(track.t_s) < MIN_FRAMES:
+        return None
+    travel = travel_before_off_course(track, start_s, now_s, OFF_COURSE_M)
+    return now_s - (float(track.t_s[0]) + travel.duration_s) if travel.off_course else None
+
+
+def broken_wheel_run(
+    tmp: Path,
+    variant: Variant,
+    fault: Fault,
+    seed: int,
+    *,
+    estimator: Path | None = None,
+    duration_s: float = FULL.wheel_s,
+    stop_off_course: bool = True,
+) -> dict[str, Any]:
+    """The rover straight ahead at FORWARD_M_S with ``fault`` under ``variant``, for ``duration_s`` (with
+    ``stop_off_course``, until OFF_COURSE_TAIL_S after it went off course), on a simulator of noise seed ``seed``."""
+    with _robot(tmp, "rover", variant, seed, estimator) as (run, operator):
+        run.session.put(f"goat/{ROBOT}/sim/fault", json.dumps(fault.message))
         operator.command = (FORWARD_M_S, 0.0)
         start = time.time()
-        time.sleep(FORWARD_S)
+        while (now := time.time()) < start + duration_s:
+            _wait(run, min(CHECK_S, start + duration_s - now))
+            if stop_off_course:
+                since = _off_course_since(run.messages.all("mocap"), start, time.time())
+                if since is not None and since >= OFF_COURSE_TAIL_S:
+                    break
         end = time.time()
         operator.command = (0.0, 0.0)
         frames, states = run.messages.all("mocap"), run.messages.all("state")
     track = track_from_mocap(frames)
     travel = travel_before_off_course(track, start, end, OFF_COURSE_M)
-    window = (track.t_s >= start) & (track.t_s <= end)
-    until = start + travel.duration_s
+    window = np.flatnonzero((track.t_s >= start) & (track.t_s <= end))
+    path = track.xy_m[window] - track.xy_m[window][0]
     estimates = estimates_from_states(states)
-    moving = estimates.window(start + 1.0, until)
+    moving = estimates.window(start + 1.0, start + travel.duration_s)
     return {
-        "variant": variant.name,
+        "variant": variant.key,
+        "fault": fault.key,
+        "seed": seed,
         **asdict(travel),
+        "driven_s": end - start,
         "estimated_speed_m_s": float(np.mean(estimates.lin_vel_m_s[moving, 0])) if moving.any() else math.nan,
-        "path_xy_m": (track.xy_m[window] - track.xy_m[window][0]).tolist(),
+        "estimated_share": _coverage(estimates, start, end),
+        "path_xy_m": np.round(path[_decimated(track.t_s[window])], 4).tolist(),
         "start_heading_rad": float(track.heading_rad[window][0]),
     }
 
 
-# --- report ------------------------------------------------------------------------------------------------------
+# --- the command -------------------------------------------------------------------------------------------------
 
 
-def _markdown(yaw: list[dict[str, Any]], wheel: list[dict[str, Any]]) -> str:
-    lines = [
-        "# Closed loop on the simulated GOAT (`python -m bench.closed_loop`)",
-        "",
-        f"## Yaw tracking: circle, {YAW_COMMAND_RAD_S} rad/s in place, last {YAW_SCORED_S:g} s of {YAW_TURN_S:g} s",
-        "",
-        "| configuration | steady-state error rad/s | true yaw rate rad/s | estimated rad/s | W used m | paper |",
-        "|---|---|---|---|---|---|",
+def run_all(
+    tmp: Path, seeds: Sequence[int], *, quick: bool, estimator: Path | None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every variant's run on every seed: (yaw runs, broken-wheel runs), in the order they ran."""
+    durations = QUICK if quick else FULL
+    yaw_variants = [v for v in YAW_VARIANTS if not quick or v.key in QUICK_YAW]
+    wheel_runs = [
+        (fault, v) for fault in FAULTS for v in WHEEL_VARIANTS if not quick or v.key in QUICK_WHEEL.get(fault.key, ())
     ]
-    paper = ("0.45", "0.31", "0.11", "")
-    for row, p in zip(yaw, paper, strict=True):
-        lines.append(
-            f"| {row['variant']} | {row['steady_error_rad_s']:.3f} | {row['true_yaw_rate_rad_s']:.3f} | "
-            f"{row['estimated_yaw_rate_rad_s']:.3f} | {row['width_used_m']:.3f} | {p} |"
-        )
-    base = yaw[0]["steady_error_rad_s"]
-    for row in yaw[1:]:
-        less = 100 * (1 - row["steady_error_rad_s"] / base)
-        lines.append(f"\n{row['variant']}: {less:.0f} % less error than fixed W.")
-    lines += [
-        "",
-        f"## Broken wheel: rover, {FORWARD_M_S} m/s straight, front-right wheel at 75 %, {FORWARD_S:g} s",
-        "",
-        f"| configuration | along the start heading m | off course (> {OFF_COURSE_M} m) | lateral m | heading change ° "
-        "| after s | true speed m/s | estimated m/s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for row in wheel:
-        lines.append(
-            f"| {row['variant']} | {row['along_m']:.2f} | {'yes' if row['off_course'] else 'no (end of run)'} | "
-            f"{row['lateral_end_m']:.2f} | {row['heading_change_deg']:.1f} | {row['duration_s']:.1f} | "
-            f"{row['speed_m_s']:.3f} | {row['estimated_speed_m_s']:.3f} |"
-        )
-    for row in wheel[1:]:
-        ratio = row["along_m"] / wheel[0]["along_m"] if wheel[0]["along_m"] > 0 else math.inf
-        lines.append(f"\n{row['variant']}: {100 * ratio:.0f} % of the open-loop distance before going off course.")
-    return "\n".join(lines) + "\n"
-
-
-def _plot(yaw: list[dict[str, Any]], wheel: list[dict[str, Any]], path: Path) -> None:
-    # The Agg canvas, without pyplot's global state (as policy/plots.py).
-    fig = Figure(figsize=(11, 4.2))
-    a, b = fig.subplots(1, 2)
-    for row in yaw:
-        a.plot(row["trace"]["t_s"], row["trace"]["yaw_rate_rad_s"], label=row["variant"])
-    a.axhline(YAW_COMMAND_RAD_S, color="k", linestyle="--", linewidth=0.8, label="command")
-    a.set(xlabel="time from the command, s", ylabel="true yaw rate, rad/s", title="Yaw tracking (circle)")
-    a.legend(fontsize=8)
-    for row in wheel:
-        xy = np.asarray(row["path_xy_m"])
-        c, s = math.cos(-row["start_heading_rad"]), math.sin(-row["start_heading_rad"])
-        rotated = xy @ np.array([[c, s], [-s, c]])
-        b.plot(rotated[:, 0], rotated[:, 1], label=row["variant"])
-    b.axhspan(-OFF_COURSE_M, OFF_COURSE_M, color="0.9", label=f"±{OFF_COURSE_M} m of the start line")
-    b.set(xlabel="along the start heading, m", ylabel="left of the start line, m", title="Broken front-right wheel")
-    b.set_aspect("equal", adjustable="datalim")
-    b.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    yaw, wheel = [], []
+    for seed in seeds:
+        for variant in yaw_variants:
+            print(f"closed-loop: seed {seed}, yaw tracking, {variant.name}", file=sys.stderr, flush=True)
+            yaw.append(yaw_run(tmp, variant, seed, estimator=estimator, durations=durations))
+        for fault, variant in wheel_runs:
+            print(f"closed-loop: seed {seed}, {fault.what}, {variant.name}", file=sys.stderr, flush=True)
+            wheel.append(broken_wheel_run(tmp, variant, fault, seed, estimator=estimator, duration_s=durations.wheel_s))
+    return yaw, wheel
 
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.closed_loop", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("reports/closed_loop"))
     parser.add_argument("--estimator", type=Path, help="estimator artefact (default: the shipped one)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="the simulator's noise seeds")
+    parser.add_argument("--quick", action="store_true", help="the first seed, short drives, a subset of variants")
+    parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed or was not run")
     args = parser.parse_args(argv)
-    with tempfile.TemporaryDirectory() as tmp_name:
-        tmp = Path(tmp_name)
-        yaw = [yaw_run(tmp, v, args.estimator) for v in YAW_VARIANTS]
-        wheel = [broken_wheel_run(tmp, v, args.estimator) for v in WHEEL_VARIANTS]
+    seeds = args.seeds[:1] if args.quick else args.seeds
+    started = time.monotonic()
+    try:
+        with tempfile.TemporaryDirectory(prefix="closed_loop_") as tmp:
+            yaw, wheel = run_all(Path(tmp), seeds, quick=args.quick, estimator=args.estimator)
+    except RigError as exc:
+        print(f"python -m bench.closed_loop: {exc}", file=sys.stderr)
+        return 1
+    durations = QUICK if args.quick else FULL
+    report: dict[str, Any] = {
+        "seeds": seeds,
+        "quick": args.quick,
+        "estimator": str(args.estimator or DaemonSettings().estimator),
+        "revision": git_revision(),
+        "wall_s": time.monotonic() - started,
+        "durations": asdict(durations),
+        "yaw_command_rad_s": YAW_COMMAND_RAD_S,
+        "forward_m_s": FORWARD_M_S,
+        "off_course_m": OFF_COURSE_M,
+        "variants": {
+            "yaw": [{"key": v.key, "name": v.name, "control": dict(v.control)} for v in YAW_VARIANTS],
+            "broken_wheel": [{"key": v.key, "name": v.name, "control": dict(v.control)} for v in WHEEL_VARIANTS],
+        },
+        "faults": [{"key": f.key, "what": f.what, **f.message["wheel_scale"]} for f in FAULTS],
+        "yaw": yaw,
+        "broken_wheel": wheel,
+    }
+    report["summary"] = summarise(report)
     args.out.mkdir(parents=True, exist_ok=True)
-    report = _markdown(yaw, wheel)
-    (args.out / "closed_loop.md").write_text(report)
-    (args.out / "closed_loop.json").write_text(json.dumps({"yaw": yaw, "broken_wheel": wheel}) + "\n")
-    _plot(yaw, wheel, args.out / "closed_loop.png")
-    print(report)
-    return 0
+    text = markdown(report)
+    (args.out / "closed_loop.md").write_text(text)
+    (args.out / "closed_loop.json").write_text(jsonsafe.dumps(report) + "\n")
+    plot(report, args.out / "closed_loop.png")
+    print(text)
+    return 1 if args.strict and not report["summary"]["all_met"] else 0
 
 
 if __name__ == "__main__":

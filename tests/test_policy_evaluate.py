@@ -6,7 +6,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 import pytest
@@ -28,7 +28,8 @@ from policy.evaluation.metrics import (
 )
 from policy.evaluation.report import COLUMN_HEADERS, SCHEMA, write_reports
 from policy.evaluation.scoring import EstimatorReport, ModelStepper, evaluate, held_inputs, predict
-from policy.evaluation.targets import check_targets
+from policy.evaluation.targets import TargetCheck, check_targets
+from policy.evaluation.unforeseen import TENDON_FAULTS, embedded_metrics, unforeseen_faults
 from policy.plots import PeriodicSpline, rod_curves
 
 if TYPE_CHECKING:
@@ -381,3 +382,238 @@ def test_goatd_eval_writes_the_report_and_refuses_missing_files(
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["eval", "--bogus"])
     assert exit_info.value.code == 2
+
+
+# --- the unforeseen faults ----------------------------------------------------------------------------------
+
+FAULT_META: dict[str, dict[str, object]] = {
+    "a_static_circle": {"label": "(A) Static Circle", "kind": "static"},
+    "u_rover_detached": {"kind": "static"},
+    "u_sphere_detached": {"kind": "static"},
+    "u_stuck_encoder_morph": {"kind": "morph"},
+    "u_wheel_half": {"kind": "dynamic"},
+    "rolling_slope_sphere": {"kind": "dynamic"},
+    "rolling_slope_sphere_randomised": {"kind": "dynamic"},
+}
+"""A made-up held-out split: one Table I row, the faults, the rolling sphere nominal and randomised."""
+
+
+class Offsets:
+    """Per run, in order: the points moved by p m, u_x by v m/s and the yaw rate by w rad/s."""
+
+    def __init__(self, offsets: list[tuple[float, float, float]]) -> None:
+        self.offsets = offsets
+        self.current = -1
+
+    def reset(self) -> None:
+        self.current += 1
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        points_m, u_x_m_s, yaw_rad_s = self.offsets[self.current]
+        y = offset_estimate(points_m)
+        y[36] += u_x_m_s
+        y[41] += yaw_rad_s
+        return y
+
+
+def fault_report(points_mm: dict[str, float], *, u_x_m_s: float = 0.0, yaw_rad_s: float = 0.0) -> EstimatorReport:
+    """Each scenario of ``points_mm`` (two seeds of the rover's detached tendon), its points off by that much;
+    u_wheel_half's velocities off besides."""
+    runs, offsets = [], []
+    for scenario, mm in points_mm.items():
+        for seed in (301, 302) if scenario == "u_rover_detached" else (301,):
+            runs.append(make_run(f"{scenario}__s{seed}", 10, {"scenario": scenario, **FAULT_META[scenario]}))
+            moving = scenario == "u_wheel_half"
+            offsets.append((mm / 1000.0, u_x_m_s if moving else 0.0, yaw_rad_s if moving else 0.0))
+    return evaluate(Offsets(offsets), runs, name="made up")
+
+
+ENCODER_MM: Final = {
+    "a_static_circle": 8.0,
+    "u_rover_detached": 10.0,
+    "u_sphere_detached": 20.0,
+    "u_stuck_encoder_morph": 30.0,
+    "u_wheel_half": 5.0,
+    "rolling_slope_sphere": 15.0,
+    "rolling_slope_sphere_randomised": 50.0,
+}
+ABLATION_MM: Final = {**ENCODER_MM, "u_rover_detached": 30.0, "u_sphere_detached": 60.0, "u_stuck_encoder_morph": 60.0}
+"""Ratios 3, 3 and 2: their mean is 2.67, the ratio of the mean errors 50 / 20 = 2.5."""
+
+
+def without(points_mm: dict[str, float], *names: str) -> dict[str, float]:
+    return {k: v for k, v in points_mm.items() if k not in names}
+
+
+def test_unforeseen_rows_hold_each_roles_figures_and_the_ratio_of_the_tendon_means() -> None:
+    estimator = fault_report(ENCODER_MM, u_x_m_s=0.020, yaw_rad_s=0.05)
+    faults = unforeseen_faults(estimator, fault_report(ABLATION_MM))
+    rows = {r.scenario: r for r in faults.rows}
+    # Only the u_* scenarios: not Table I's (A), not the rolling sphere.
+    assert list(rows) == ["u_rover_detached", "u_sphere_detached", "u_stuck_encoder_morph", "u_wheel_half"]
+    assert rows["u_rover_detached"].runs == 2
+    assert rows["u_rover_detached"].estimator["frame_points_mm"] == pytest.approx(10.0)
+    assert rows["u_rover_detached"].ablation_over_estimator == pytest.approx(3.0)
+    assert rows["u_stuck_encoder_morph"].ablation_over_estimator == pytest.approx(2.0)
+    wheel = rows["u_wheel_half"]
+    assert wheel.estimator["u_x_mm_s"] == pytest.approx(20.0) and wheel.estimator["yaw_rate_rad_s"] == pytest.approx(
+        0.05
+    )
+    assert wheel.ablation is not None and wheel.ablation["u_x_mm_s"] == pytest.approx(0.0)
+    mean = faults.tendon_mean
+    assert mean is not None and mean.runs == 4 and mean.ablation is not None
+    assert mean.estimator["frame_points_mm"] == pytest.approx(20.0)  # the wheel's 5 mm is not a tendon fault
+    assert mean.ablation["frame_points_mm"] == pytest.approx(50.0)
+    assert faults.tendon_ratio == pytest.approx(2.5)  # the ratio of the means, not the mean 2.67 of the ratios
+    assert faults.tendon_present == ("u_rover_detached", "u_sphere_detached", "u_stuck_encoder_morph")
+    embedded = embedded_metrics(faults, "ablation")
+    assert embedded["frame_points_mm"]["u_sphere_detached"] == pytest.approx(60.0)
+    assert embedded["tendon_ablation_over_estimator"] == pytest.approx(2.5)
+
+    alone = unforeseen_faults(estimator)
+    assert all(r.ablation is None and math.isnan(r.ablation_over_estimator) for r in alone.rows)
+    assert math.isnan(alone.tendon_ratio)
+    embedded = embedded_metrics(alone, "estimator")
+    assert embedded["frame_points_mm"]["u_stuck_encoder_morph"] == pytest.approx(30.0)
+    assert "tendon_ablation_over_estimator" not in embedded
+    assert unforeseen_faults(fault_report(without(ENCODER_MM, *TENDON_FAULTS))).tendon_mean is None
+
+
+def test_the_unforeseen_section_in_markdown_and_json(tmp_path: Path) -> None:
+    estimator, ablation = fault_report(ENCODER_MM), fault_report(ABLATION_MM)
+    _, json_path, text = write_reports({"estimator": estimator, "ablation": ablation}, tmp_path / "with")
+    section = text.split("## Unforeseen faults (never in training)")[1].split("\n## ")[0]
+    lines = section.splitlines()
+    assert "| u_rover_detached | 2 | 10.0 | 30.0 | 3.00 | 0.0 | 0.0 | 0.000 | 0.000 |" in lines
+    assert "| **mean, tendon faults (3 of 3)** | 4 | 20.0 | 50.0 | 2.50 | 0.0 | 0.0 | 0.000 | 0.000 |" in lines
+    assert "rolling_slope_sphere" not in section and "Static Circle" not in section
+    document = json.loads(json_path.read_text(encoding="utf-8"))["unforeseen_faults"]
+    assert len(document["rows"]) == 4 and document["tendon_mean"]["ablation_over_estimator"] == pytest.approx(2.5)
+
+    _, json_path, text = write_reports({"estimator": estimator}, tmp_path / "alone")
+    assert "| u_rover_detached | 2 | 10.0 | n/a | n/a | 0.0 | n/a | 0.000 | n/a |" in text.splitlines()
+    document = json.loads(json_path.read_text(encoding="utf-8"))["unforeseen_faults"]
+    assert document["rows"][0]["ablation"] is None and document["tendon_mean"]["ablation_over_estimator"] is None
+
+    _, _, text = write_reports({"estimator": fault_report({"a_static_circle": 8.0})}, tmp_path / "none")
+    assert "No unforeseen-fault scenario (u_*) in this split." in text
+
+
+TENDON_TARGET: Final = "tendon faults: ablation / belief encoder frame points ≥ 2"
+ROLLING_TARGET: Final = "rolling sphere frame points ≤ 20 mm"
+
+
+def fault_checks(estimator_mm: dict[str, float], ablation_mm: dict[str, float] | None) -> dict[str, TargetCheck]:
+    ablation = None if ablation_mm is None else fault_report(ablation_mm)
+    return {c.name: c for c in check_targets(fault_report(estimator_mm), ablation=ablation)}
+
+
+def test_the_tendon_fault_target_passes_misses_and_says_which_faults_it_measured() -> None:
+    checks = fault_checks(ENCODER_MM, ABLATION_MM)
+    tendon = checks[TENDON_TARGET]
+    assert tendon.passed is True and tendon.value == pytest.approx(2.5) and tendon.limit == 2.0
+    assert "meets it by 0.5 ×" in tendon.detail
+    assert "mean over u_rover_detached, u_sphere_detached, u_stuck_encoder_morph" in tendon.detail
+    # The existing targets are all still there, in their order, the two new ones last.
+    assert list(checks)[:7] == [
+        "frame points",
+        "linear velocity (u_x, dynamic rows)",
+        "yaw rate",
+        "gravity",
+        "E frame points ≤ 2 × A's",
+        "E frame points < baseline's",
+        "E frame points < ablation's",
+    ]
+    assert list(checks)[7:] == [TENDON_TARGET, ROLLING_TARGET]
+
+    weak_gate = {**ENCODER_MM, "u_rover_detached": 20.0, "u_sphere_detached": 30.0, "u_stuck_encoder_morph": 40.0}
+    miss = fault_checks(ENCODER_MM, weak_gate)[TENDON_TARGET]  # 30 / 20
+    assert miss.passed is False and miss.value == pytest.approx(1.5) and "misses by 0.5 ×" in miss.detail
+
+    two = fault_checks(without(ENCODER_MM, "u_stuck_encoder_morph"), without(ABLATION_MM, "u_stuck_encoder_morph"))
+    partial = two[TENDON_TARGET]
+    assert partial.value == pytest.approx(90.0 / 30.0) and partial.passed is True
+    assert "mean over u_rover_detached, u_sphere_detached (u_stuck_encoder_morph not in the split)" in partial.detail
+
+    # A figure missing in one role (the ablation without one of the faults) is no mean of the others.
+    lopsided = fault_checks(ENCODER_MM, without(ABLATION_MM, "u_stuck_encoder_morph"))[TENDON_TARGET]
+    assert lopsided.passed is None and math.isnan(lopsided.value)
+
+    no_ablation = fault_checks(ENCODER_MM, None)[TENDON_TARGET]
+    assert no_ablation.passed is None and no_ablation.detail.startswith("not measured (no ablation given)")
+    assert "u_rover_detached" in no_ablation.detail
+    # Wheel faults alone are not tendon faults: nothing to measure, even with an ablation.
+    wheels_only = without(ENCODER_MM, *TENDON_FAULTS)
+    no_fault = fault_checks(wheels_only, wheels_only)[TENDON_TARGET]
+    assert no_fault.passed is None and no_fault.detail == "not measured (no tendon fault in the split)"
+
+
+def test_the_rolling_sphere_target_reads_the_nominal_run_and_never_the_randomised_one() -> None:
+    rolling = fault_checks(ENCODER_MM, None)[ROLLING_TARGET]
+    assert rolling.passed is True and rolling.value == pytest.approx(15.0) and rolling.limit == 20.0
+    slow = fault_checks({**ENCODER_MM, "rolling_slope_sphere": 25.0}, None)[ROLLING_TARGET]
+    assert slow.passed is False and "misses by 5 mm" in slow.detail
+    # Only the randomised runs (50 mm): not measured, although their name starts with the nominal one's.
+    randomised_only = fault_checks(without(ENCODER_MM, "rolling_slope_sphere"), None)[ROLLING_TARGET]
+    assert randomised_only.passed is None and math.isnan(randomised_only.value)
+    assert randomised_only.detail == "not measured (no rolling_slope_sphere in the split)"
+
+
+def seeded_model(train: list[RunData], seed: int) -> BeliefEncoder:
+    import torch
+
+    from policy.model import BeliefEncoder
+
+    torch.manual_seed(seed)
+    model = BeliefEncoder()
+    x = np.concatenate([r.inputs[r.mask] for r in train])
+    y = np.concatenate([r.targets[r.mask] for r in train])
+    model.set_normalisation(x.mean(0), x.std(0), y.mean(0), y.std(0))
+    return model
+
+
+def test_goatd_eval_embeds_the_unforeseen_figures_in_both_artefacts(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from policy import export
+    from policy.data import build
+
+    # The fixture's test runs stand in for two unforeseen faults (the scenario names are all the report reads).
+    renamed = {"a_static_circle": "u_rover_detached", "g_yawing_in_place": "u_wheel_half"}
+    real_build_split = build.build_split
+
+    def faulty_split(root: Path, split: str) -> list[RunData]:
+        runs = real_build_split(root, split)
+        if split != "test":
+            return runs
+        return [
+            dataclasses.replace(r, meta={**r.meta, "scenario": renamed[r.meta["scenario"]], "label": ""}) for r in runs
+        ]
+
+    monkeypatch.setattr(build, "build_split", faulty_split)
+    train = build.build_split(dataset, "train")
+    model_path, ablation_path = tmp_path / "model.pt", tmp_path / "ablation.pt"
+    export.export(seeded_model(train, 0), model_path, {})
+    export.export(seeded_model(train, 1), ablation_path, {})
+    out = tmp_path / "report"
+    argv = ["eval", "--model", str(model_path), "--ablation", str(ablation_path), "--data", str(dataset)]
+    assert cli.main([*argv, "--out", str(out), "--no-plots", "--embed-metrics"]) == 0
+    assert "## Unforeseen faults (never in training)" in capsys.readouterr().out
+    document = json.loads((out / "eval.json").read_text(encoding="utf-8"))["unforeseen_faults"]
+    rows = {r["scenario"]: r for r in document["rows"]}
+    assert set(rows) == {"u_rover_detached", "u_wheel_half"}
+    ratio = document["tendon_mean"]["ablation_over_estimator"]
+    for role, path in (("estimator", model_path), ("ablation", ablation_path)):
+        metrics = export.load(path, threads=None).metadata["metrics"]
+        assert isinstance(metrics, dict)
+        embedded = metrics["evaluation"]["unforeseen_faults"]
+        assert embedded["tendon_faults_present"] == ["u_rover_detached"]
+        assert embedded["tendon_ablation_over_estimator"] == pytest.approx(ratio)
+        for name, row in rows.items():
+            assert embedded["frame_points_mm"][name] == pytest.approx(row[role]["frame_points_mm"])
+    # Two different untrained networks: the figures written are each artefact's own.
+    assert rows["u_rover_detached"]["estimator"] != rows["u_rover_detached"]["ablation"]
+    assert ratio == pytest.approx(
+        rows["u_rover_detached"]["ablation"]["frame_points_mm"]
+        / rows["u_rover_detached"]["estimator"]["frame_points_mm"]
+    )

@@ -33,6 +33,7 @@ pytestmark = pytest.mark.timeout(120)
 
 SPEC = Randomise()
 LEFT = ("front_left", "rear_left")
+RIGHT = ("rear_right", "front_right")
 
 
 def _within(value: float, span: tuple[float, ...]) -> bool:
@@ -76,12 +77,13 @@ def test_a_seed_gives_one_draw_and_other_seeds_other_draws(seed: int) -> None:
 
 
 def test_draws_cover_the_cases_the_real_world_has() -> None:
-    """Over many seeds: weak wheels constant and changing, several at once, both on one side, every wheel, both
-    ends of the efficacy range, slopes both ways and flat, runs with and without knocks."""
+    """Over many seeds: weak wheels constant and changing, several at once (one per side), every wheel, both
+    ends of the efficacy range, slopes both ways and flat, runs with and without knocks; never a weak side."""
     draws = [draw(SPEC, seed, 300.0, "teleop_mixed_randomised") for seed in range(400)]
     weak = [{c.wheel for c in d.efficacy} for d in draws]
     assert set().union(*weak) == set(WHEELS)
-    assert any(len(w) >= 2 for w in weak) and any(set(LEFT) <= w for w in weak)
+    assert any(len(w) >= 2 for w in weak)
+    assert not any(set(LEFT) <= w or set(RIGHT) <= w for w in weak), "both wheels of one side weak is held out"
     assert any(c.at_s == 0.0 for d in draws for c in d.efficacy)
     assert any(c.at_s > 0.0 for d in draws for c in d.efficacy)
     efficacies = [c.efficacy for d in draws for c in d.efficacy]

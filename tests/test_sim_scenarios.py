@@ -63,6 +63,25 @@ def test_teleop_timeline_is_fixed_by_its_seed_and_stays_in_range() -> None:
     assert [e.at_s for e in first] == sorted(e.at_s for e in first)
 
 
+@pytest.mark.parametrize("seed", range(40))
+def test_teleoperation_never_holds_a_detached_tendon_in_the_rover_or_the_sphere(seed: int) -> None:
+    """A tendon off in the rover or the sphere is a held-out fault: teleop_mixed's operator keeps to the circle and
+    the intermediate shape from before the detach (a morph takes seconds) until the tendon is back."""
+    teleop = scenarios.load("teleop_mixed")
+    timeline = teleop.timeline(seed)
+    detach = next(e.at_s for e in timeline if e.fault is not None and e.fault.detach_tendon is not None)
+    reattach = next(e.at_s for e in timeline if e.fault is not None and e.fault.reattach_tendon is not None)
+    shape_at_detach = teleop.start_shape
+    for event in timeline:
+        if event.morph is None:
+            continue
+        if event.at_s <= detach:
+            shape_at_detach = event.morph
+        if detach - scenarios.DETACH_LEAD_S <= event.at_s <= reattach:
+            assert event.morph in scenarios.DETACHED_SHAPES, f"a morph to the {event.morph} at {event.at_s} s"
+    assert shape_at_detach in scenarios.DETACHED_SHAPES, f"the tendon came off in the {shape_at_detach}"
+
+
 def test_bad_scenario_gets_one_message_per_problem() -> None:
     text = """
 name: Bad Name

@@ -7,7 +7,7 @@
 # dataset's) and adds a randomised run of each of its scenarios with other seeds, reported apart from Table I
 # (a randomised scenario is <name>_randomised, without a Table I label): ~34 minutes in all.
 # Not in any training run (the evaluation's unforeseen faults): tendons detached in the rover or the sphere, a stuck
-# winch encoder, a wheel at 0.45-0.55.
+# winch encoder, both wheels of one side weak, a wheel at 0.45-0.65.
 name: randomised
 train:
   - {scenario: a_static_circle, seeds: [1, 2, 3, 4, 5], randomise: {}}
@@ -45,3 +45,9 @@ test:
   - {scenario: morph_rover_sphere, seeds: [201], randomise: {}}
   - {scenario: rolling_slope_sphere, seeds: [201], randomise: {}}
   - {scenario: teleop_gentle, seeds: [201], randomise: {}}
+  # The unforeseen faults, nominal robot, three seeds each: goatd eval scores them apart, against the ablation.
+  - {scenario: u_rover_detached, seeds: [301, 302, 303]}
+  - {scenario: u_sphere_detached, seeds: [301, 302, 303]}
+  - {scenario: u_stuck_encoder_morph, seeds: [301, 302, 303]}
+  - {scenario: u_weak_side_forward, seeds: [301, 302, 303]}
+  - {scenario: u_wheel_half, seeds: [301, 302, 303]}

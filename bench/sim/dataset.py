@@ -35,7 +35,7 @@ from bench.model.params import DEFAULT
 from bench.model.shapes import SHAPES
 from bench.sim.mocap import ASSET_NAME
 from bench.sim.motors import SimMotorPlant
-from bench.sim.play import ClosedLoopDriver, OpenLoopDriver, Player
+from bench.sim.play import ClosedLoopDriver, EstimatorDriver, OpenLoopDriver, Player
 from bench.sim.randomisation import Draw, EfficacySchedule, draw
 from bench.sim.robot import SimRobot
 from bench.sim.scenario import Event, Scenario
@@ -56,6 +56,7 @@ from goatd.base.formats.motive_csv import write_motive_csv
 from goatd.base.formats.robot_log import RobotLogWriter
 from goatd.base.schema import to_dict
 from goatd.control.settings import ControlSettings, rim_speed_limit_m_s
+from policy.export import load as load_estimator
 
 SLICE_S = 0.01
 """One IMU sample and one mocap frame per slice (100 Hz); five 2 ms physics steps."""
@@ -77,6 +78,9 @@ class RunSpec:
     scenario: Scenario
     seed: int
     split: str
+    estimator: str | None = None
+    """A DAgger rollout: the daemon's PID on this estimator artefact's outputs drives (None: the scenario's
+    driver, open loop or closed on the truth)."""
 
     @property
     def name(self) -> str:
@@ -121,6 +125,11 @@ def generate_run(
     randomised = (
         None if scenario.randomise is None else draw(scenario.randomise, seed, scenario.duration_s, scenario.name)
     )
+    if randomised is not None:
+        # A wheel the scenario itself scales keeps its scripted factor alone: drawn on top, the product could land
+        # in the held-out efficacies.
+        scaled = {e.fault.wheel_scale.wheel for e in scenario.events if e.fault and e.fault.wheel_scale}
+        randomised = replace(randomised, efficacy=tuple(c for c in randomised.efficacy if c.wheel not in scaled))
     params = replace(DEFAULT, ground_slope_rad=math.radians(scenario.ground_slope_deg))
     if randomised is not None:
         params = randomised.params(params)
@@ -142,7 +151,11 @@ def generate_run(
         motor_noise = MotorNoise(current_noise_a=randomised.current_noise_a)
     burst = NoiseBurst()
     driver: OpenLoopDriver = OpenLoopDriver(robot)
-    if scenario.closed_loop:
+    if spec.estimator is not None:
+        control = ControlSettings()
+        estimator = load_estimator(spec.estimator, threads=1)
+        driver = EstimatorDriver(robot, control, rim_speed_limit_m_s(control, motors.wheels), rng, estimator)
+    elif scenario.closed_loop:
         control = ControlSettings()
         driver = ClosedLoopDriver(robot, control, rim_speed_limit_m_s(control, motors.wheels), rng)
     player = Player(robot, scenario.timeline(seed, randomised), driver, burst)
@@ -172,6 +185,8 @@ def generate_run(
         "simulated": True,
         "motors": _settings_dict(motors),
     }
+    if spec.estimator is not None:
+        meta["rollout_estimator"] = {"path": spec.estimator, "sha256": _sha256(Path(spec.estimator))}
     imu_sample: ImuTruth | None = None
     imu_t = -math.inf
     seq = 0
@@ -203,17 +218,18 @@ def generate_run(
                 # The daemon's record holds the wheel command in effect when the tick starts (its own is decided
                 # after the estimator's step): log the same, the one before this update.
                 in_effect_m_s = driver.wheel_command_m_s
-                driver.update()
-                if logging:
+                # Read before the update, as the daemon does; an open-loop update changes nothing the record
+                # holds (goals reach the readings only at the next physics step), so its logs are as they were.
+                if logging or driver.observes:
                     present = noisy_present(plant.present(robot.readings()), rng, motor_noise, burst.factor(robot.t_s))
                     wheels, winches = view.read(present)
-                    writer.write(
-                        "sensors",
-                        robot_epoch + run_t,
-                        _sensors(
-                            seq, robot_epoch + run_t, imu_sample, run_t - imu_t, wheels, winches, driver, in_effect_m_s
-                        ),
+                    sensors = _sensors(
+                        seq, robot_epoch + run_t, imu_sample, run_t - imu_t, wheels, winches, driver, in_effect_m_s
                     )
+                    driver.observe(sensors)
+                driver.update()
+                if logging:
+                    writer.write("sensors", robot_epoch + run_t, sensors)
                     seq += 1
             robot.advance(SLICE_S)
             if (k + 1) % per_tick == 0:
@@ -279,6 +295,9 @@ def _randomised_sensors(
     return randomised.imu_mount_quat_wxyz(), EfficacySchedule(randomised.efficacy)
 
 
+_IMU_FIELDS = ("quaternion_wxyz", "acceleration_m_s2", "free_acceleration_m_s2", "rate_of_turn_rad_s")
+
+
 def _sensors(  # noqa: PLR0917 - one record's fields, all required
     seq: int,
     t_unix_s: float,
@@ -293,7 +312,8 @@ def _sensors(  # noqa: PLR0917 - one record's fields, all required
         "schema": "goatd.sensors/1",
         "seq": seq,
         "t": t_unix_s,
-        "imu": None
+        # No sample yet: the fields null, as the daemon's record has them (goatd.daemon.inputs.sensors_record).
+        "imu": {**dict.fromkeys(_IMU_FIELDS), "age_s": imu_age_s}
         if imu is None
         else {
             "quaternion_wxyz": list(imu.quaternion_wxyz),
@@ -328,6 +348,10 @@ def _fault_name(event: Event) -> str:
     assert event.fault is not None
     given = {k: v for k, v in _settings_dict(event.fault).items() if v is not None}
     return json.dumps(given, sort_keys=True)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _occlude(markers: np.ndarray, rng: np.random.Generator) -> None:

@@ -8,6 +8,7 @@ A mix is a YAML file in ``bench/mixes/``::
     test:
       - {scenario: a_static_circle, seeds: [101], duration_s: 30}   # duration_s: optional override
       - {scenario: a_static_circle, seeds: [201], randomise: {}}    # randomised (bench/sim/randomisation.py)
+      - {scenario: teleop_mixed, seeds: [9], estimator: policy/goat_estimator.pt}   # a DAgger rollout
 
 The held-out split must not reuse a (scenario, seed) pair of the training split. :func:`generate` plays every
 run in parallel processes (MuJoCo releases nothing to share: one core per run) and writes ``manifest.json``
@@ -38,6 +39,7 @@ from goatd.base.revision import git_revision
 from goatd.base.schema import parse_yaml, section, setting
 
 MIX_DIR = Path(__file__).resolve().parent.parent / "mixes"
+REPO_ROOT = MIX_DIR.parent.parent
 MANIFEST_SCHEMA = "goatd.dataset/1"
 
 
@@ -48,6 +50,13 @@ class MixEntry:
     duration_s: float | None = setting(None, unit="s", doc="override of the scenario's duration", gt=0.0)
     randomise: Randomise | None = setting(
         None, doc="randomise these runs (the scenario becomes <name>_randomised, without its Table I label)"
+    )
+    estimator: str | None = setting(
+        None,
+        doc=(
+            "DAgger rollouts: the daemon's PID, width and mixing on this estimator artefact's outputs drive these "
+            "runs (the scenario becomes <name>_rollout, without its Table I label); a path from the repository root"
+        ),
     )
 
 
@@ -76,6 +85,17 @@ def load_mix(name_or_path: str | Path) -> Mix:
     return section(Mix, parse_yaml(text, source=str(path)), source=str(path))
 
 
+def with_estimator(mix: Mix, estimator: str) -> Mix:
+    """``mix`` with every rollout entry (one with ``estimator:``) driven by ``estimator`` instead."""
+
+    def entries(split: tuple[MixEntry, ...]) -> tuple[MixEntry, ...]:
+        return tuple(e if e.estimator is None else dataclasses.replace(e, estimator=estimator) for e in split)
+
+    if not any(e.estimator for e in (*mix.train, *mix.test)):
+        raise ConfigError(mix.name, [f"{mix.name}: --estimator given, but no entry of the mix has estimator:"])
+    return dataclasses.replace(mix, train=entries(mix.train), test=entries(mix.test))
+
+
 def run_specs(mix: Mix) -> list[RunSpec]:
     """Every run of the mix, scenario files loaded and checked before anything is simulated."""
     specs = []
@@ -91,7 +111,15 @@ def run_specs(mix: Mix) -> list[RunSpec]:
                 loaded = dataclasses.replace(loaded, duration_s=entry.duration_s)
             if entry.randomise is not None:
                 loaded = loaded.randomised(entry.randomise)
-            specs += [RunSpec(loaded, seed, split) for seed in entry.seeds]
+            estimator = None
+            if entry.estimator is not None:
+                path = Path(entry.estimator)
+                estimator = str(path if path.is_absolute() else REPO_ROOT / path)
+                if not Path(estimator).is_file():
+                    problems.append(f"{mix.name}: {entry.scenario}: estimator: no artefact at {estimator}")
+                    continue
+                loaded = dataclasses.replace(loaded, name=f"{loaded.name}_rollout", label="")
+            specs += [RunSpec(loaded, seed, split, estimator) for seed in entry.seeds]
     if problems:
         raise ConfigError(mix.name, problems)
     return specs

@@ -1,9 +1,10 @@
 """Plays a scenario's timeline against a :class:`SimRobot`: faults on the plant, commands to whoever drives.
 
 Faults always act on the plant here. Drive and morph commands go to a :class:`Driver`: the dataset generator
-drives the robot itself (:class:`OpenLoopDriver`, the paper's wheel mixing with the true width, or
-:class:`ClosedLoopDriver`, the daemon's PID and limits on the true velocities), while the hardware-in-the-loop
-bridge forwards them to the daemon, which drives the robot through the real bytes.
+drives the robot itself (:class:`OpenLoopDriver`, the paper's wheel mixing with the true width;
+:class:`ClosedLoopDriver`, the daemon's PID and limits on the true velocities; or :class:`EstimatorDriver`, the
+same on an estimator's outputs, for DAgger's rollouts), while the hardware-in-the-loop bridge forwards them to the
+daemon, which drives the robot through the real bytes.
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ from bench.sim.robot import SimRobot
 from bench.sim.scenario import Drive, Event, Fault, Scenario
 from bench.sim.sensors import NoiseBurst
 from goatd.base.layout import WHEELS, WINCHES
-from goatd.control.mixing import WheelMixer, mix, to_wheels
-from goatd.control.pid import VelocityPid
+from goatd.control.mixing import WheelMixer, WidthSource, mix, to_wheels
+from goatd.control.pid import VelocityPid, estimated_velocities
 from goatd.control.settings import ControlSettings
+from goatd.daemon.controller import Estimator, width_points
+from goatd.daemon.inputs import inputs_from_record
 from policy.data.frame import EMA_TIME_CONSTANT_S, frame_from_keys
 
 
@@ -51,6 +54,9 @@ class OpenLoopDriver(Driver):
     estimate of W, so logs made this way look like the daemon's own.
     """
 
+    observes = False
+    """Whether :meth:`observe` wants each tick's sensors record before :meth:`update`."""
+
     def __init__(self, robot: SimRobot) -> None:
         self.robot = robot
         self.command = Drive()
@@ -69,6 +75,9 @@ class OpenLoopDriver(Driver):
 
     def width_m(self) -> float:
         return motor_width_m(self.robot.model, self.robot.data)
+
+    def observe(self, record: dict[str, object]) -> None:
+        """This tick's sensors record, as the daemon would build it (only where :attr:`observes`)."""
 
     def update(self) -> None:
         """Recompute the wheel goals from the held command (call at the control rate)."""
@@ -140,6 +149,62 @@ class ClosedLoopDriver(OpenLoopDriver):
         )
 
 
+class EstimatorDriver(ClosedLoopDriver):
+    """The daemon's control path on an estimator's outputs: DAgger's rollouts, where the estimator under training
+    drives, so that the data holds the states its own errors lead to (the PID acting on a low yaw estimate turns
+    the robot faster, and the estimator must learn to read that too).
+
+    Per tick, :meth:`observe` gets the sensors record the daemon would have built (the one the log stores) and
+    steps the estimator on its 21 inputs, through the daemon's own functions: ``inputs_from_record``, the width
+    from the left/right points with its fallbacks (``WidthSource``), ``estimated_velocities``. As in the daemon, a
+    record without finite inputs skips the step, and a non-finite output or an implausible width resets the
+    hidden state. The estimate then feeds :class:`ClosedLoopDriver`'s PID and mixer in place of the truth.
+    """
+
+    observes = True
+
+    def __init__(
+        self,
+        robot: SimRobot,
+        control: ControlSettings,
+        speed_limit_m_s: float,
+        rng: np.random.Generator,
+        estimator: Estimator,
+    ) -> None:
+        super().__init__(robot, control, speed_limit_m_s, rng)
+        self.estimator = estimator
+        self.width = WidthSource.from_settings(control, *width_points(estimator.metadata))
+        self._estimate = (math.nan, math.nan)
+        self._width_m = control.fallback_width_m
+        self.resets = 0
+
+    def observe(self, record: dict[str, object]) -> None:
+        x = inputs_from_record(record)
+        outputs = None
+        if bool(np.isfinite(x).all()):
+            y = np.asarray(self.estimator.step(x), dtype=np.float64)
+            if bool(np.isfinite(y).all()):
+                outputs = y
+            else:
+                self._reset()
+        reading = self.width.update(outputs)
+        if reading.rejected and outputs is not None:
+            self._reset()
+        self._width_m = reading.width_m
+        self._estimate = estimated_velocities(outputs) if outputs is not None else (math.nan, math.nan)
+
+    def _reset(self) -> None:
+        self.estimator.reset()
+        self.pid.reset()
+        self.resets += 1
+
+    def _measure(self) -> tuple[float, float]:
+        return self._estimate
+
+    def width_m(self) -> float:
+        return self._width_m
+
+
 class Player:
     """Applies each event when its time comes; call :meth:`advance_to` as simulated time goes on."""
 
@@ -181,6 +246,8 @@ class Player:
             robot.detach_tendon(WINCHES.index(fault.detach_tendon))
         elif fault.reattach_tendon is not None:
             robot.reattach_tendon(WINCHES.index(fault.reattach_tendon))
+        elif fault.stuck_encoder is not None:
+            robot.stick_encoder(WINCHES.index(fault.stuck_encoder))
         elif fault.wheel_scale is not None:
             robot.scale_wheel(WHEELS.index(fault.wheel_scale.wheel), fault.wheel_scale.factor)
         elif fault.knock is not None:

@@ -14,20 +14,24 @@ Every quantity, its default range and why (the defaults are what ``bench/mixes/r
 ====================  =============================  ===========================================================
 quantity              default range                  why
 ====================  =============================  ===========================================================
-wheel efficacy        each wheel weak with p 0.35,   a motor that under-delivers (the paper's front-right at
-                      efficacy 0.4-1.0 minus the     0.75, worn gears, a low battery): any wheel, several at once,
-                      held-out 0.45-0.55; constant,  both on one side included, so that the wheel command stops
-                      or healthy then changed at     telling the motion. 0.45-0.55 stays out of training: a wheel
-                      1-2 random times (p 0.5)       at 0.5 is a held-out fault of the evaluation.
+wheel efficacy        each wheel weak with p 0.35    a motor that under-delivers (the paper's front-right at
+                      (never both of one side),      0.75, worn gears, a low battery): any wheel, one on each side
+                      efficacy 0.4-1.0 minus the     at once, so that the wheel command stops telling the motion.
+                      held-out 0.45-0.65; constant,  0.45-0.65 stays out of training (a wheel at 0.5 and the
+                      or healthy then changed at     live evaluation's rear-left at 0.6 are unforeseen faults), and
+                      1-2 random times (p 0.5)       so do both wheels of one side weak together.
 ground friction       0.5-1.2 (every contact's       lab floors from polished to rubber mat; scales the rods',
                       sliding coefficient)           the payload's and the wheels' grip together.
 wheel grip            0.6-1.0 of the ground's        dusty or worn spoke tips: the wheels slip while the rods do
                                                      not, so wheel speed and motion part.
 payload mass          1.4-2.0 kg                     the paper's payload is "up to 2 kg"; a lighter battery or
                                                      computer changes the sag, the inertia and every current.
-IMU mounting error    0-2 deg about a random axis    the MTi is screwed onto the payload by hand: a small
-                                                     rotation of the sensor frame, seen in gravity and in the
-                                                     gyro axes.
+IMU mounting error    0-0.25 deg about a random      what changes between runs: the payload plate's flex, the
+                      axis                           sensor re-seated after maintenance. The mounting itself is
+                                                     the robot's own and constant, and a lab trains on its own
+                                                     robot's logs, so it is learned, not randomised: drawn per
+                                                     run at 2 deg it hides the 1 deg payload tilt that is the
+                                                     only static sign of a detached tendon (Table I's D vs E).
 accelerometer bias    ±0.05 m/s² per axis            the MTi's turn-on bias (a few mg), drawn wider than the
                                                      nominal run's 0.02 m/s² sigma.
 gyro bias             ±0.005 rad/s per axis          the MTi's turn-on bias (a few tenths of a degree per second).
@@ -42,7 +46,8 @@ teleoperation yaw     ±1.0 rad/s (control's          the daemon clamps yaw comm
 ====================  =============================  ===========================================================
 
 Not randomised, kept for evaluation as unforeseen faults: detached tendons (the rover's and the sphere's), a stuck
-winch encoder, and a single wheel at 0.5 (no efficacy is ever drawn in :attr:`Randomise.held_out_efficacy`).
+winch encoder, both wheels of one side weak, and a single wheel at 0.5 or 0.6 (no efficacy is ever drawn in
+:attr:`Randomise.held_out_efficacy`).
 """
 
 from __future__ import annotations
@@ -70,6 +75,14 @@ MAX_SLOPE_DEG = 30.0
 
 Vec3 = tuple[float, float, float]
 
+SIDE_PARTNER: dict[str, str] = {
+    "front_left": "rear_left",
+    "rear_left": "front_left",
+    "rear_right": "front_right",
+    "front_right": "rear_right",
+}
+"""The other wheel on the same side: one side's two wheels are never drawn weak together."""
+
 _BOUNDS: dict[str, tuple[float, float]] = {
     "wheel_efficacy": (0.0, 2.0),
     "held_out_efficacy": (0.0, 2.0),
@@ -92,9 +105,15 @@ class Randomise:
 
     wheel_efficacy: tuple[float, ...] = setting((0.4, 1.0), doc="fraction of its goal a weak wheel delivers")
     held_out_efficacy: tuple[float, ...] = setting(
-        (0.45, 0.55), doc="efficacies never drawn: the evaluation's wheel at 0.5 stays an unforeseen fault"
+        (0.45, 0.65),
+        doc="efficacies never drawn: the evaluation's wheels at 0.5 and 0.6 stay unforeseen faults",
     )
-    p_weak_wheel: float = setting(0.35, doc="chance each wheel, independently, is weak in a run", ge=0.0, le=1.0)
+    p_weak_wheel: float = setting(
+        0.35,
+        doc="chance each wheel is weak in a run (a wheel whose side's other wheel is already weak never is)",
+        ge=0.0,
+        le=1.0,
+    )
     p_efficacy_change: float = setting(
         0.5,
         doc="chance a weak wheel starts healthy and changes at random times (else weak from the start)",
@@ -106,7 +125,7 @@ class Randomise:
     wheel_grip: tuple[float, ...] = setting((0.6, 1.0), doc="the wheels' sliding friction over the ground's")
     payload_mass_kg: tuple[float, ...] = setting((1.4, 2.0), unit="kg", doc="payload mass")
     imu_mount_error_deg: tuple[float, ...] = setting(
-        (0.0, 2.0), unit="deg", doc="angle of the sensor frame's rotation on the payload, about a random axis"
+        (0.0, 0.25), unit="deg", doc="angle of the sensor frame's rotation on the payload, about a random axis"
     )
     accel_bias_m_s2: float = setting(0.05, unit="m/s²", doc="accelerometer bias per axis within ±this", ge=0.0, le=1.0)
     gyro_bias_rad_s: float = setting(0.005, unit="rad/s", doc="gyro bias per axis within ±this", ge=0.0, le=0.1)
@@ -272,9 +291,12 @@ def draw_efficacy(spec: Randomise, rng: np.random.Generator) -> float:
 
 def _efficacy(spec: Randomise, rng: np.random.Generator, duration_s: float) -> tuple[EfficacyChange, ...]:
     changes = []
+    weak: set[str] = set()
     for wheel in WHEELS:
-        if rng.random() >= spec.p_weak_wheel:
+        # Both wheels of one side weak is a held-out fault; the draw is still made, so each wheel's stream stays put.
+        if rng.random() >= spec.p_weak_wheel or SIDE_PARTNER[wheel] in weak:
             continue
+        weak.add(wheel)
         if rng.random() < spec.p_efficacy_change:
             count = int(rng.integers(1, spec.max_efficacy_changes + 1))
             times = np.sort(rng.uniform(0.1 * duration_s, 0.9 * duration_s, count))

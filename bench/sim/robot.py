@@ -11,7 +11,8 @@ Faults the bench can inject live here too, because each one is a change to the p
 * a weak wheel: that wheel's goal is scaled (the paper's front-right motor at 0.75);
 * a wheel's efficacy: the same for the per-run randomisation (:mod:`bench.sim.randomisation`), kept apart from
   the scenario's faults so that the two multiply instead of overwriting each other;
-* a knock: a force on the payload for a short time.
+* a knock: a force on the payload for a short time;
+* a stuck winch encoder: the winch keeps reeling, its encoder keeps reporting the length it had when it stuck.
 
 Not thread-safe: the real-time bridge calls it from one thread only.
 """
@@ -87,6 +88,7 @@ class SimRobot:
         self._wheel_scale = [1.0] * len(WHEELS)
         self._wheel_efficacy = [1.0] * len(WHEELS)
         self._detached = [False] * len(WINCHES)
+        self._stuck_length_m: list[float | None] = [None] * len(WINCHES)
         self._knock_force_n = np.zeros(3)
         self._knock_until_s = -math.inf
 
@@ -191,6 +193,10 @@ class SimRobot:
         self.model.actuator_biasprm[act, :] = self._winch_bias[index]
         self._detached[index] = False
 
+    def stick_encoder(self, index: int) -> None:
+        """The encoder of winch ``index`` reads its present length from now on, whatever the winch does."""
+        self._stuck_length_m[index] = float(self.data.act[self._winch_act_adr[index]])
+
     def scale_wheel(self, index: int, factor: float) -> None:
         """Every later goal of wheel ``index`` is multiplied by ``factor`` (a motor that under-delivers)."""
         self._wheel_scale[index] = float(factor)
@@ -222,7 +228,10 @@ class SimRobot:
             t_s=self.t_s,
             wheel_velocity_rad_s=tuple(float(d.qvel[dof]) for dof in self._wheel_dof),
             wheel_torque_n_m=tuple(float(d.actuator_force[a]) for a in self._wheel_act),
-            winch_length_m=tuple(float(d.act[a]) for a in self._winch_act_adr),
+            winch_length_m=tuple(
+                float(d.act[a]) if stuck is None else stuck
+                for a, stuck in zip(self._winch_act_adr, self._stuck_length_m, strict=True)
+            ),
             winch_rate_m_s=tuple(float(d.act_dot[a]) for a in self._winch_act_adr),
             # The actuator pulls with a negative force (it can only shorten the tendon).
             winch_tension_n=tuple(0.0 if self._detached[k] else max(0.0, -f) for k, f in enumerate(winch_force)),

@@ -6,8 +6,8 @@ the key. A scenario says:
 
 * where the run starts: ground slope and a settled start shape (a named shape or two tendon lengths);
 * a timeline of events, each at ``at_s``: a morph (named shape or tendon lengths), a drive command (forward speed
-  and yaw rate, held until the next one), or a fault (detach or reattach a tendon, scale a wheel's velocity, knock
-  the payload, a sensor-noise burst);
+  and yaw rate, held until the next one), or a fault (detach or reattach a tendon, a stuck winch encoder, scale
+  a wheel's velocity, knock the payload, a sensor-noise burst);
 * optionally a random teleoperation block that mixes drives and morphs, drawn from the run's seed, so the same
   scenario file with another seed is another run;
 * optionally a ``randomise:`` block: the plant, the sensors and random knocks drawn per run from the seed
@@ -75,6 +75,9 @@ class NoiseBurst:
 class Fault:
     detach_tendon: str | None = setting(None, doc="this winch's tendon comes off the frame", choices=WINCHES)
     reattach_tendon: str | None = setting(None, doc="this winch's tendon is put back", choices=WINCHES)
+    stuck_encoder: str | None = setting(
+        None, doc="this winch's encoder keeps its present reading while the winch turns on", choices=WINCHES
+    )
     wheel_scale: WheelScale | None = setting(None, doc="a wheel that under- or over-delivers")
     knock: Knock | None = setting(None, doc="a push on the payload")
     noise_burst: NoiseBurst | None = setting(None, doc="all sensors noisier for a while")
@@ -181,7 +184,13 @@ class Scenario:
         if teleop is not None and randomised is not None and randomised.teleop_max_yaw_rad_s is not None:
             teleop = replace(teleop, max_yaw_rad_s=randomised.teleop_max_yaw_rad_s)
         if teleop is not None:
-            events += _teleop_events(teleop, self.duration_s, random.Random(seed))
+            events += _teleop_events(
+                teleop,
+                self.duration_s,
+                random.Random(seed),
+                _detached_spans(self.events, self.duration_s),
+                self.start_shape,
+            )
         if randomised is not None:
             events += [
                 Event(at_s=k.at_s, fault=Fault(knock=Knock(force_n=k.force_n, duration_s=k.duration_s)))
@@ -195,14 +204,46 @@ class Scenario:
         return replace(self, name=f"{self.name}_randomised", label="", randomise=randomise)
 
 
-def _teleop_events(t: Teleop, duration_s: float, rng: random.Random) -> list[Event]:
+DETACHED_SHAPES: tuple[str, ...] = ("circle", "intermediate")
+"""The shapes random teleoperation keeps to while a tendon is off: a tendon detached in the rover or the sphere is
+one of the evaluation's unforeseen faults, so no training run may show it."""
+DETACH_LEAD_S = 5.0
+"""How long before a scheduled detach the teleoperation already keeps to :data:`DETACHED_SHAPES` (a morph takes a
+few seconds to finish)."""
+
+
+def _detached_spans(events: tuple[Event, ...], duration_s: float) -> list[tuple[float, float]]:
+    """(from, to) run times during which some tendon is off, from :data:`DETACH_LEAD_S` before it comes off."""
+    spans: list[tuple[float, float]] = []
+    off: dict[str, float] = {}
+    for e in sorted(events, key=lambda e: e.at_s):
+        if e.fault is not None and e.fault.detach_tendon is not None:
+            off.setdefault(e.fault.detach_tendon, e.at_s)
+        elif e.fault is not None and e.fault.reattach_tendon in off:
+            spans.append((off.pop(e.fault.reattach_tendon) - DETACH_LEAD_S, e.at_s))
+    spans += [(at - DETACH_LEAD_S, duration_s) for at in off.values()]
+    return spans
+
+
+def _teleop_events(
+    t: Teleop, duration_s: float, rng: random.Random, detached: list[tuple[float, float]], start_shape: str
+) -> list[Event]:
     events = []
     now = t.from_s
+    shape = start_shape  # tracked only to leave the rover and the sphere before a tendon comes off
+    safe = [s for s in t.shapes if s in DETACHED_SHAPES] or [DETACHED_SHAPES[0]]
     while now < duration_s:
         roll = rng.random()
-        if roll < t.p_morph:
+        # A segment overlapping a detached span may not end in (or stay in) the rover or the sphere.
+        guarded = any(now <= hi and now + t.segment_max_s >= lo for lo, hi in detached)
+        if guarded and shape not in DETACHED_SHAPES:
             events.append(Event(at_s=now, drive=Drive()))
-            events.append(Event(at_s=now, morph=rng.choice(t.shapes)))
+            shape = rng.choice(safe)
+            events.append(Event(at_s=now, morph=shape))
+        elif roll < t.p_morph:
+            events.append(Event(at_s=now, drive=Drive()))
+            shape = rng.choice(safe if guarded else t.shapes)
+            events.append(Event(at_s=now, morph=shape))
         elif roll < t.p_morph + t.p_still:
             events.append(Event(at_s=now, drive=Drive()))
         else:

@@ -20,13 +20,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="data/sim", help="output directory (default: data/sim)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs (default: all cores)")
     parser.add_argument(
+        "--estimator",
+        help="the estimator artefact every DAgger rollout of the mix (an entry with estimator:) is driven by",
+    )
+    parser.add_argument(
         "--config",
         help=f"whose motors: section the simulated robot is assembled by (default: {CONFIG_SEARCH}, else built-in)",
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    from bench.sim.mix import generate, load_mix
+    from bench.sim.mix import generate, load_mix, with_estimator
     from goatd.daemon import config
 
     if args.jobs < 1:
@@ -35,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
     path = find_config(args.config, required=False)
     cfg = config.load(path) if path else config.loads("robot: {id: sim}\n", source="<defaults>")
     mix = load_mix(args.mix)
+    if args.estimator is not None:
+        mix = with_estimator(mix, str(Path(args.estimator).resolve()))
 
     manifest = generate(mix, Path(args.out), motors=cfg.motors, jobs=args.jobs, progress=sys.stdout)
     logs = manifest["robot_log_s"]

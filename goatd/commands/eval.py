@@ -1,8 +1,8 @@
 """``goatd eval``: the estimator, the classical baseline and the ungated ablation on a dataset's test split.
 
-Prints the report (policy/evaluation/: targets, comparison, one Table I per estimator) and writes ``eval.md``,
-``eval.json`` and the figures (policy/plots.py) into ``--out``. The baseline (policy/baseline.py) is calibrated
-on the same dataset's train split each time, in a few seconds.
+Prints the report (policy/evaluation/: targets, comparison, the unforeseen faults, one Table I per estimator) and
+writes ``eval.md``, ``eval.json`` and the figures (policy/plots.py) into ``--out``. The baseline
+(policy/baseline.py) is calibrated on the same dataset's train split each time, in a few seconds.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--embed-metrics",
         action="store_true",
-        help="write the headline figures into the artefacts' metadata (make train does, after training)",
+        help="write the headline and unforeseen-fault figures into the artefacts' metadata (make train does, "
+        "after training)",
     )
     parser.add_argument(
         "--baseline-gravity",
@@ -53,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from policy.data.build import build_split, read_manifest
     from policy.evaluation.report import write_reports
     from policy.evaluation.scoring import EstimatorReport, evaluate
+    from policy.evaluation.unforeseen import embedded_metrics, unforeseen_faults
 
     test_runs = build_split(data, args.split)
     if not test_runs:
@@ -105,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     print(text)
     print(f"goatd eval: wrote {md_path}, {json_path} and {len(plots)} figure(s) into {out}")
     if args.embed_metrics:
+        faults = unforeseen_faults(reports["estimator"], reports.get("ablation"))
         for role, path in (("estimator", args.model), ("ablation", args.ablation)):
             if path is None:
                 continue
@@ -116,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 "headline": report.headline(),
                 "scenario_e_frame_points_mm": e_row.metrics()["frame_points_mm"] if e_row else None,
                 "scenario_a_frame_points_mm": a_row.metrics()["frame_points_mm"] if a_row else None,
+                "unforeseen_faults": embedded_metrics(faults, role),
             }
             previous = export.load(path, threads=None).metadata.get("metrics")
             merged = (dict(previous) if isinstance(previous, dict) else {}) | {"evaluation": metrics}

@@ -14,7 +14,14 @@ import time
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default="data/sim", help="dataset directory with manifest.json (default data/sim)")
+    parser.add_argument(
+        "--data",
+        action="append",
+        help=(
+            "dataset directory with manifest.json (default data/sim); repeat it to train on the training splits of "
+            "several (a dataset and its DAgger rollouts)"
+        ),
+    )
     parser.add_argument("--out", help="artefact path (default policy/goat_estimator.pt, or _ungated.pt)")
     parser.add_argument("--ungated", action="store_true", help="the ablation: the same network without the gate")
     parser.add_argument("--seed", type=int, default=0)
@@ -39,9 +46,14 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out or ("policy/goat_estimator_ungated.pt" if args.ungated else "policy/goat_estimator.pt"))
     started = time.monotonic()
-    manifest = read_manifest(args.data)
-    runs = build_split(args.data, "train")
-    print(f"goatd train: {len(runs)} training runs read in {time.monotonic() - started:.0f} s", file=sys.stderr)
+    datasets = args.data or ["data/sim"]
+    manifests = [read_manifest(path) for path in datasets]
+    runs = [run for path in datasets for run in build_split(path, "train")]
+    print(
+        f"goatd train: {len(runs)} training runs from {len(datasets)} dataset(s) read in "
+        f"{time.monotonic() - started:.0f} s",
+        file=sys.stderr,
+    )
     settings = TrainSettings(
         seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s, patience=args.patience
     )
@@ -49,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
     metadata = {
         "name": "goat belief encoder" + (" (ungated ablation)" if args.ungated else ""),
         "rate_hz": 20.0,
-        "dataset": {"path": str(args.data), "sha256": manifest.get("sha256"), "mix": manifest.get("mix")},
+        # The first dataset is the one the evaluation's held-out split comes from; the others are rollouts.
+        "dataset": _dataset(datasets[0], manifests[0]),
+        "rollouts": [_dataset(path, manifest) for path, manifest in zip(datasets[1:], manifests[1:], strict=True)],
         "git_revision": git_revision(),
         "created_unix_s": time.time(),
         "training": summary(result),
@@ -70,3 +84,7 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+def _dataset(path: str, manifest: dict[str, object]) -> dict[str, object]:
+    return {"path": str(path), "sha256": manifest.get("sha256"), "mix": manifest.get("mix")}

@@ -2,10 +2,11 @@
 
 The reports are keyed by role (:data:`ROLES`: the shipped estimator, the classical baseline, the ungated
 ablation). The Markdown holds the targets (:mod:`policy.evaluation.targets`), a comparison of the roles' headline
-figures, then one Table I per role in the paper's column order: its scenario rows, the Mean and Std Dev. rows, and
-below them the scenarios outside Table I (listed, not in the mean). The JSON holds the same numbers, every run's
-scored and full-run metrics besides; a figure that could not be measured is ``null`` there and "–" in the
-Markdown.
+figures, the unforeseen faults (:mod:`policy.evaluation.unforeseen`: the belief encoder against the ablation on the
+``u_*`` scenarios no training run shows), then one Table I per role in the paper's column order: its scenario
+rows, the Mean and Std Dev. rows, and below them the scenarios outside Table I (listed, not in the mean). The JSON
+holds the same numbers, every run's scored and full-run metrics besides; a figure that could not be measured is
+``null`` there and "–" in the Markdown ("n/a" in the unforeseen faults' ablation columns without an ablation).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from policy.evaluation.scoring import (
     scenario_frame_points_mm,
 )
 from policy.evaluation.targets import TargetCheck, check_targets
+from policy.evaluation.unforeseen import FIGURES, PREFIX, TENDON_FAULTS, FaultRow, unforeseen_faults
 
 ROLES: Final = ("estimator", "baseline", "ablation")
 """The estimators a report compares: the shipped model, the classical baseline, the ungated ablation."""
@@ -145,7 +147,7 @@ def targets_markdown(checks: Sequence[TargetCheck]) -> str:
     lines = [_row(["target", "value", "limit", "result"]), _row(["---", "---:", "---:", "---"])]
     for c in checks:
         verdict = "n/a" if c.passed is None else ("**pass**" if c.passed else "**MISS**")
-        decimals = 3 if c.unit == "rad/s" else 2 if c.unit == "°" else 1
+        decimals = 3 if c.unit == "rad/s" else 2 if c.unit in ("°", "×") else 1
         lines.append(
             _row(
                 [
@@ -157,6 +159,56 @@ def targets_markdown(checks: Sequence[TargetCheck]) -> str:
             )
         )
     return "\n".join(lines)
+
+
+FAULT_COLUMNS: Final[dict[str, tuple[str, int]]] = {
+    "frame_points_mm": ("Frame Points (mm)", 1),
+    "u_x_mm_s": ("u_x RMSE (mm/s)", 1),
+    "yaw_rate_rad_s": ("yaw rate RMSE (rad/s)", 3),
+}
+"""The unforeseen-fault table's figures: header and decimals (each once per role)."""
+
+
+def unforeseen_markdown(estimator: EstimatorReport, ablation: EstimatorReport | None) -> str:
+    """The unforeseen faults: a row per ``u_*`` scenario, the tendon-fault mean; "n/a" for a missing ablation."""
+    faults = unforeseen_faults(estimator, ablation)
+    if not faults.rows:
+        return f"No unforeseen-fault scenario ({PREFIX}*) in this split."
+    head = ["Scenario", "runs"]
+    for key in FIGURES:
+        title = FAULT_COLUMNS[key][0]
+        head += [f"{title}: belief encoder", f"{title}: ablation"]
+        if key == "frame_points_mm":
+            head.append("ablation / belief encoder")
+    lines = [_row(head), _row(["---", *("---:" for _ in head[1:])])]
+
+    def cells(row: FaultRow) -> list[str]:
+        out = [str(row.runs)]
+        for key in FIGURES:
+            decimals = FAULT_COLUMNS[key][1]
+            out.append(_fmt(row.estimator[key], decimals))
+            out.append("n/a" if row.ablation is None else _fmt(row.ablation[key], decimals))
+            if key == "frame_points_mm":
+                out.append("n/a" if row.ablation is None else _fmt(row.ablation_over_estimator, 2))
+        return out
+
+    for row in faults.rows:
+        lines.append(_row([row.scenario, *cells(row)]))
+    if faults.tendon_mean is not None:
+        present = faults.tendon_present
+        title = f"**mean, tendon faults ({len(present)} of {len(TENDON_FAULTS)})**"
+        lines.append(_row([title, *cells(faults.tendon_mean)]))
+    intro = (
+        "Scenarios whose faults no training run shows, each pooled over its seeds and scored like a Table I row "
+        f"(static runs on their last {STATIC_SCORED_S:.0f} s). Above 1, ablation / belief encoder says the gate on "
+        "the tendon lengths helps."
+    )
+    if faults.tendon_mean is not None:
+        intro += (
+            f" The tendon-fault mean is over {', '.join(faults.tendon_present)}; its ratio is that of the two mean "
+            "frame-point errors."
+        )
+    return intro + "\n\n" + "\n".join(lines)
 
 
 def markdown(
@@ -186,6 +238,9 @@ def markdown(
             "",
         ]
     parts += ["## Comparison", "", comparison_markdown(reports), ""]
+    if estimator is not None:
+        unforeseen = unforeseen_markdown(estimator, reports.get("ablation"))
+        parts += ["## Unforeseen faults (never in training)", "", unforeseen, ""]
     for role, report in reports.items():
         source = f" ({report.source})" if report.source else ""
         parts += [f"## {role}: {report.name}{source}", "", table_markdown(report), "", headline_markdown(report), ""]
@@ -238,6 +293,7 @@ def to_json(reports: Mapping[str, EstimatorReport], *, dataset: str = "", plots:
     """The ``goatd.eval/1`` document; NaN becomes null (through :mod:`goatd.base.jsonsafe`)."""
     estimator = reports.get("estimator")
     checks = check_targets(estimator, reports.get("baseline"), reports.get("ablation")) if estimator else []
+    faults = unforeseen_faults(estimator, reports.get("ablation")).to_dict() if estimator else None
     document: dict[str, Any] = jsonsafe.plain(
         {
             "schema": SCHEMA,
@@ -245,6 +301,7 @@ def to_json(reports: Mapping[str, EstimatorReport], *, dataset: str = "", plots:
             "metrics": list(METRICS),
             "estimators": {role: report_dict(r) for role, r in reports.items()},
             "comparison": comparison(reports),
+            "unforeseen_faults": faults,
             "targets": [
                 {
                     "name": c.name,
