@@ -24,11 +24,11 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-# The timing-sensitive suite runs alone; the long physics runs then share every core among themselves, for
-# two simulated minutes of every scenario (about 6 minutes on 2 cores). make test-long runs the full ten.
+# The timing-sensitive suite runs alone; the physics runs then share every core among themselves, for one
+# simulated minute of every scenario (about 6 minutes on 2 cores). make test-long runs the full ten.
 test: lint typecheck
 	$(BIN)/python -m pytest -q -m "not long"
-	GOATD_STABILITY_S=120 $(BIN)/python -m pytest -q -m long -n auto
+	GOATD_STABILITY_S=60 $(BIN)/python -m pytest -q -m long -n auto
 
 # Every scenario for ten simulated minutes (the simulator's stability criterion): about 13 minutes on 2 cores.
 test-long: $(STAMP)
@@ -38,7 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks
 
 # Simulated training and held-out data (bench/mixes/randomised.yaml: the paper's mix with every run randomised,
-# closed-loop teleoperation, and the held-out split with the unforeseen faults) into data/sim/; about 40 minutes
+# closed-loop teleoperation, and the held-out split with the unforeseen faults) into data/sim/; about 15 minutes
 # on 2 cores. make data-nominal makes the paper's mix alone (bench/mixes/default.yaml) in about 6.
 data: $(STAMP)
 	$(BIN)/goatd data --mix randomised --out data/sim
@@ -46,15 +46,16 @@ data: $(STAMP)
 data-nominal: $(STAMP)
 	$(BIN)/goatd data --mix default --out data/sim_nominal
 
-# The shipped estimator (policy/goat_estimator.pt) from make data's output by DAgger: round 0 on data/sim, then
-# DAGGER_ROUNDS rounds of rollouts (bench/mixes/rollouts.yaml, the daemon's PID driving on the previous round's
-# estimator) added to the training set; its held-out figures written into its metadata. About 12 minutes a round
-# on 2 cores, round 0 included.
+# The shipped estimator (policy/goat_estimator.pt) from make data's output by DAgger: round 0 on data/sim's
+# training runs, then DAGGER_ROUNDS rounds of rollouts (bench/mixes/rollouts.yaml, the daemon's PID driving on the
+# previous round's estimator) added to the training set; its held-out figures written into its metadata. About
+# 15 minutes for round 0 and one round on 2 cores.
 DAGGER_ROUNDS ?= 1
 DAGGER := data/dagger
+TRAIN_SETS := --data data/sim
 train: $(STAMP)
-	$(BIN)/goatd train --data data/sim --patience 20 --out $(DAGGER)/round0.pt
-	@sets="--data data/sim"; for r in $$(seq 1 $(DAGGER_ROUNDS)); do \
+	$(BIN)/goatd train $(TRAIN_SETS) --patience 20 --out $(DAGGER)/round0.pt
+	@sets="$(TRAIN_SETS)"; for r in $$(seq 1 $(DAGGER_ROUNDS)); do \
 	  $(BIN)/goatd data --mix rollouts --estimator $(DAGGER)/round$$((r - 1)).pt --out $(DAGGER)/rollouts$$r || exit 1; \
 	  sets="$$sets --data $(DAGGER)/rollouts$$r"; \
 	  $(BIN)/goatd train $$sets --patience 20 --out $(DAGGER)/round$$r.pt || exit 1; \
@@ -65,7 +66,7 @@ train: $(STAMP)
 # The same network without the belief encoder's gate, on the same data as make train's last round, for the
 # ablation in the evaluation (its unforeseen tendon faults above all).
 train-ablation: $(STAMP)
-	$(BIN)/goatd train --data data/sim $$(for r in $$(seq 1 $(DAGGER_ROUNDS)); do echo --data $(DAGGER)/rollouts$$r; done) --patience 20 --ungated --out policy/goat_estimator_ungated.pt
+	$(BIN)/goatd train $(TRAIN_SETS) $$(for r in $$(seq 1 $(DAGGER_ROUNDS)); do echo --data $(DAGGER)/rollouts$$r; done) --patience 20 --ungated --out policy/goat_estimator_ungated.pt
 
 # Table I on the held-out split: the estimator, the ablation and the classical baseline, with plots.
 eval: $(STAMP)

@@ -81,6 +81,22 @@ class TrainResult:
 # --- data ---------------------------------------------------------------------------------------------------
 
 
+def trainable(runs: Sequence[RunData]) -> tuple[list[RunData], list[RunData]]:
+    """The runs fit to train on, and the moving runs left out because their log and take could not be aligned.
+
+    A moving run whose alignment fell back to the clock prior has targets that may lie seconds away from its
+    inputs (the clocks disagree by up to several seconds): a morph's shape, a knock's motion labelled on the wrong
+    rows teaches the network that the sensors do not tell the state. A static run keeps its prior: its targets
+    barely change over the offset. A run skipped here is trained on once a manual offset aligns it.
+    """
+    kept: list[RunData] = []
+    skipped: list[RunData] = []
+    for run in runs:
+        unaligned = not run.alignment.get("confident", True) and run.meta.get("kind") != "static"
+        (skipped if unaligned else kept).append(run)
+    return kept, skipped
+
+
 def split_validation(runs: Sequence[RunData], fraction: float, seed: int) -> tuple[list[RunData], list[RunData]]:
     """Whole runs held out, at least one, drawn per scenario so that every kind of run is validated on."""
     rng = random.Random(seed)

@@ -13,7 +13,7 @@ import torch
 from goatd.base import contract
 from policy import export
 from policy.data.build import RunData
-from policy.train import TrainSettings, augment, paper_loss, split_validation, statistics, train
+from policy.train import TrainSettings, augment, paper_loss, split_validation, statistics, train, trainable
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -69,6 +69,18 @@ def test_validation_holds_out_whole_runs_of_every_repeated_scenario() -> None:
     assert {r.meta["scenario"] for r in validation} >= {"a", "b"}
     assert not {r.name for r in training} & {r.name for r in validation}
     assert len(training) + len(validation) == len(runs)
+
+
+def test_a_moving_run_that_could_not_be_aligned_is_left_out_of_training_and_a_still_one_kept() -> None:
+    def run(name: str, kind: str, confident: bool) -> RunData:
+        r = _run(name, name, 1, n=20)
+        r.meta.update(kind=kind, alignment={"confident": confident, "method": "xcorr" if confident else "prior"})
+        return r
+
+    runs = [run("moving_ok", "dynamic", True), run("moving_lost", "dynamic", False), run("still", "static", False)]
+    kept, skipped = trainable(runs)
+    assert [r.name for r in kept] == ["moving_ok", "still"]
+    assert [r.name for r in skipped] == ["moving_lost"]
 
 
 def test_short_training_learns_and_exports_an_artefact_that_steps_like_the_model(tmp_path: Path) -> None:

@@ -76,6 +76,15 @@ def test_a_seed_gives_one_draw_and_other_seeds_other_draws(seed: int) -> None:
     assert one != draw(SPEC, seed, 120.0, "b_static_rover_randomised"), "two scenarios, one seed, one draw"
 
 
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_a_static_run_stands_flat_and_keeps_every_other_draw(seed: int) -> None:
+    moving = draw(SPEC, seed, 60.0, "d_static_intermediate_randomised")
+    still = draw(SPEC, seed, 60.0, "d_static_intermediate_randomised", static=True)
+    assert still.slope_deg == 0.0
+    assert dataclasses.replace(moving, slope_deg=0.0) == still
+
+
 def test_draws_cover_the_cases_the_real_world_has() -> None:
     """Over many seeds: weak wheels constant and changing, several at once (one per side), every wheel, both
     ends of the efficacy range, slopes both ways and flat, runs with and without knocks; never a weak side."""

@@ -2,7 +2,7 @@
 payload inside it. The long runs are marked ``long`` and run on their own, on every core (``make test``).
 
 ``GOATD_STABILITY_S`` sets the simulated time: 600 s by default and in ``make test-long``; ``make test`` (CI) runs
-120 s of each, which keeps the suite within its time on a 2-core machine.
+60 s of each (the whole timeline of most scenarios), which keeps the suite within 15 minutes on a 2-core machine.
 """
 
 from __future__ import annotations

@@ -123,7 +123,9 @@ def generate_run(
     scenario, seed = spec.scenario, spec.seed
     rng = np.random.default_rng(seed)
     randomised = (
-        None if scenario.randomise is None else draw(scenario.randomise, seed, scenario.duration_s, scenario.name)
+        None
+        if scenario.randomise is None
+        else draw(scenario.randomise, seed, scenario.duration_s, scenario.name, static=scenario.kind == "static")
     )
     if randomised is not None:
         # A wheel the scenario itself scales keeps its scripted factor alone: drawn on top, the product could land

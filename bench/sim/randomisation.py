@@ -38,7 +38,8 @@ gyro bias             ±0.005 rad/s per axis          the MTi's turn-on bias (a 
 motor current noise   0.004-0.02 A sigma             the XM430's current sense differs from unit to unit and with
                                                      the supply's ripple (nominal 0.008 A).
 ground slope          ±5 deg with p 0.5, added to    lab floors, ramps; the payload and the rolling robot feel it.
-                      the scenario's own             Pitch about the start heading (the model's only slope axis).
+                      the scenario's own; none on a  Pitch about the start heading (the model's only slope axis).
+                      static run                     Static runs stay flat: see draw().
 knocks                0-3 per minute at random       people and obstacles push the robot; 10-60 N horizontal,
                       times, 10-60 N, 0.05-0.2 s     random direction.
 teleoperation yaw     ±1.0 rad/s (control's          the daemon clamps yaw commands to control.max_yaw_rad_s; the
@@ -244,15 +245,23 @@ def rng_for(seed: int, scenario: str) -> np.random.Generator:
     return np.random.default_rng([seed, STREAM, zlib.crc32(scenario.encode())])
 
 
-def draw(spec: Randomise, seed: int, duration_s: float, scenario: str) -> Draw:
+def draw(spec: Randomise, seed: int, duration_s: float, scenario: str, *, static: bool = False) -> Draw:
     """One run's draws from ``spec``, made from ``seed`` and the ``scenario``'s name: the same arguments, the
-    same draw."""
+    same draw.
+
+    A ``static`` run (a shape held on the spot) stands on a flat floor: tilted, the payload's own tilt, the one
+    reading that tells a detached tendon from an attached one while nothing moves (Table I's D vs E, 1 deg),
+    drowns in the slope's 0-5 deg, and the two shapes 0.29 m apart become the same inputs. The slope is still
+    drawn, so every other draw of the run is the same either way.
+    """
     rng = rng_for(seed, scenario)
     efficacy = _efficacy(spec, rng, duration_s)
     ground = _uniform(rng, spec.ground_friction)
     grip = _uniform(rng, spec.wheel_grip)
     mass = _uniform(rng, spec.payload_mass_kg)
     slope = _uniform(rng, spec.slope_deg) if rng.random() < spec.p_slope else 0.0
+    if static:
+        slope = 0.0
     axis = rng.normal(size=3)
     axis /= max(float(np.linalg.norm(axis)), 1e-12)
     mount = axis * math.radians(_uniform(rng, spec.imu_mount_error_deg))

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from goatd.base.revision import git_revision
     from policy import export
     from policy.data.build import build_split, read_manifest
-    from policy.train import TrainSettings, summary, train
+    from policy.train import TrainSettings, summary, train, trainable
 
     if args.epochs < 1 or not args.budget_s > 0:
         print("goatd train: --epochs and --budget-s must be positive", file=sys.stderr)
@@ -48,12 +48,17 @@ def run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     datasets = args.data or ["data/sim"]
     manifests = [read_manifest(path) for path in datasets]
-    runs = [run for path in datasets for run in build_split(path, "train")]
+    runs, unaligned = trainable([run for path in datasets for run in build_split(path, "train")])
     print(
         f"goatd train: {len(runs)} training runs from {len(datasets)} dataset(s) read in "
         f"{time.monotonic() - started:.0f} s",
         file=sys.stderr,
     )
+    for run in unaligned:
+        print(f"goatd train: left out {run.name}: moving, not aligned ({run.alignment.get('note')})", file=sys.stderr)
+    if not runs:
+        print("goatd train: no training run is aligned; give manual offsets or record more motion", file=sys.stderr)
+        return 1
     settings = TrainSettings(
         seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s, patience=args.patience
     )
@@ -66,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         "rollouts": [_dataset(path, manifest) for path, manifest in zip(datasets[1:], manifests[1:], strict=True)],
         "git_revision": git_revision(),
         "created_unix_s": time.time(),
-        "training": summary(result),
+        "training": {**summary(result), "left_out_unaligned": [run.name for run in unaligned]},
         "metrics": {"validation_frame_point_rmse_mm": result.validation_frame_point_rmse_mm},
     }
     written = export.export(result.model, out, metadata)
