@@ -70,6 +70,8 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
   heading_max_error_rad: 0.5   # rad; the accumulated heading error is clamped to +-this
   heading_max_correction_rad_s: 0.3  # rad/s; heading hold's yaw-rate correction is clamped to +-this
   heading_yaw_threshold_rad_s: 0.02  # rad/s; |yaw command| below this counts as zero (heading held); at or above: hold dropped
+  gyro_correction_s: 1.0       # s; each of two low-pass stages by which the estimated rotation about the vertical follows the payload gyro's slow part (95 % of a step in 4.7 s); 0: the network alone
+  gyro_correction_max_rad_s: 0.3  # rad/s; the gyro correction is clamped to +-this
   width_mode: estimated        # W for mixing: estimated (eq. 5 from the frame points) or fixed (fixed_width_m)
   fixed_width_m: 0.5           # m; W in fixed mode (the paper's comparison: 0.5 m, the rover's width)
   fallback_width_m: 0.5        # m; W when the estimate is bad and no good one was seen yet (else the last good one)

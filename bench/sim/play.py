@@ -25,10 +25,10 @@ from bench.sim.robot import SimRobot
 from bench.sim.scenario import Drive, Event, Fault, Scenario
 from bench.sim.sensors import NoiseBurst
 from goatd.base.layout import WHEELS, WINCHES
-from goatd.control.mixing import WheelMixer, WidthSource, mix, to_wheels
-from goatd.control.pid import VelocityPid, estimated_velocities
+from goatd.control.mixing import WheelMixer, mix, to_wheels
+from goatd.control.pid import VelocityPid
 from goatd.control.settings import ControlSettings
-from goatd.daemon.controller import Estimator, width_points
+from goatd.daemon.estimate import EstimatePath, Estimator
 from goatd.daemon.inputs import inputs_from_record
 from policy.data.frame import EMA_TIME_CONSTANT_S, frame_from_keys
 
@@ -155,10 +155,10 @@ class EstimatorDriver(ClosedLoopDriver):
     the robot faster, and the estimator must learn to read that too).
 
     Per tick, :meth:`observe` gets the sensors record the daemon would have built (the one the log stores) and
-    steps the estimator on its 21 inputs, through the daemon's own functions: ``inputs_from_record``, the width
-    from the left/right points with its fallbacks (``WidthSource``), ``estimated_velocities``. As in the daemon, a
-    record without finite inputs skips the step, and a non-finite output or an implausible width resets the
-    hidden state. The estimate then feeds :class:`ClosedLoopDriver`'s PID and mixer in place of the truth.
+    steps the daemon's own estimate path on it (``inputs_from_record``, then goatd.daemon.estimate.EstimatePath:
+    the network, the gyro correction, the width with its fallbacks, the velocities). As in the daemon, a record
+    without finite inputs skips the step, and a non-finite output or an implausible width resets the hidden
+    state. The estimate then feeds :class:`ClosedLoopDriver`'s PID and mixer in place of the truth.
     """
 
     observes = True
@@ -173,28 +173,20 @@ class EstimatorDriver(ClosedLoopDriver):
     ) -> None:
         super().__init__(robot, control, speed_limit_m_s, rng)
         self.estimator = estimator
-        self.width = WidthSource.from_settings(control, *width_points(estimator.metadata))
+        self.path = EstimatePath(estimator, control)
         self._estimate = (math.nan, math.nan)
         self._width_m = control.fallback_width_m
         self.resets = 0
 
     def observe(self, record: dict[str, object]) -> None:
-        x = inputs_from_record(record)
-        outputs = None
-        if bool(np.isfinite(x).all()):
-            y = np.asarray(self.estimator.step(x), dtype=np.float64)
-            if bool(np.isfinite(y).all()):
-                outputs = y
-            else:
-                self._reset()
-        reading = self.width.update(outputs)
-        if reading.rejected and outputs is not None:
+        estimate = self.path.step(inputs_from_record(record))
+        if estimate.fault in ("estimator.nonfinite", "estimator.width"):
             self._reset()
-        self._width_m = reading.width_m
-        self._estimate = estimated_velocities(outputs) if outputs is not None else (math.nan, math.nan)
+        self._width_m = estimate.width.width_m
+        self._estimate = (estimate.lin_m_s, estimate.yaw_rad_s)
 
     def _reset(self) -> None:
-        self.estimator.reset()
+        self.path.reset()
         self.pid.reset()
         self.resets += 1
 

@@ -145,6 +145,22 @@ class ControlSettings:
         ge=0.0,
         le=1.0,
     )
+    gyro_correction_s: float = setting(
+        1.0,
+        unit="s",
+        doc="time constant of each of the two low-pass stages through which the estimated rotation about the "
+        "vertical follows the payload gyro's slow part (the payload sways but cannot turn away from the frame for "
+        "good: goatd.daemon.estimate); 95 % of a step in 4.7 of it; 0 = the network alone",
+        ge=0.0,
+        le=30.0,
+    )
+    gyro_correction_max_rad_s: float = setting(
+        0.3,
+        unit="rad/s",
+        doc="the gyro correction is clamped to ±this: a gyro gone wrong moves the estimate by no more",
+        ge=0.0,
+        le=2.0,
+    )
     width_mode: str = setting(
         "estimated",
         doc="width W for wheel mixing (eq. 4): estimated (eq. 5, from the frame points) or fixed (fixed_width_m)",

@@ -5,8 +5,9 @@ samples. Per tick::
 
     safety        command timeout, IMU age, motor read failure, motor hardware errors  -> faults, stop / hold
     inputs        goatd.daemon.inputs: the sensors record and the 21 inputs from it
-    estimator     one step, hidden state held; reset on request, after a gap in the steps, after a bad output
-    width         WidthSource (eq. 5, last good / fallback, or fixed)
+    estimate      goatd.daemon.estimate.EstimatePath: the network's step (hidden state held), the gyro correction,
+                  W (eq. 5, last good / fallback, or fixed); reset on request, after a gap in the steps, after a bad
+                  output or an implausible W
     PID           VelocityPid against the estimated forward speed and yaw rate (eqs. 2-3), the gains of the
                   chosen profile; heading hold (where enabled) shifting the yaw loop's command
     wheels        WheelMixer: eq. 4, rim speed and acceleration limits; or its stop ramp; or zero (held)
@@ -21,25 +22,23 @@ between ticks (``on_velocity`` and the others, called on the loop's thread) and 
 from __future__ import annotations
 
 import logging
-import math
-import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from drivers.interfaces import ImuSample, MotorSample
-from goatd.base.contract import WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
 from goatd.control import ControlError
 from goatd.control.heading import HEADING_OFF
-from goatd.control.mixing import RateLimiter, WheelMixer, WidthSource
-from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid, estimated_velocities
+from goatd.control.mixing import RateLimiter, WheelMixer
+from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid
 from goatd.control.settings import rim_speed_limit_m_s
 from goatd.daemon.commands import CommandRejected, parse_morph, parse_reboot, parse_velocity
 from goatd.daemon.config import Config
+from goatd.daemon.estimate import EstimatePath, Estimator
 from goatd.daemon.inputs import inputs_from_record, sensors_record
 from goatd.daemon.messages import state_message
 
@@ -48,16 +47,6 @@ log = logging.getLogger("goatd.daemon")
 ZERO_WHEELS: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 WINCH_WRITE_EPS_M = 1e-5
 """A winch goal that moved less than this (0.01 mm, below one encoder pulse on the spool) is not rewritten."""
-
-
-class Estimator(Protocol):
-    """What the controller needs of policy.export.LoadedEstimator (a test passes a double)."""
-
-    metadata: dict[str, object]
-
-    def step(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]: ...
-
-    def reset(self) -> None: ...
 
 
 @dataclass(slots=True)
@@ -85,17 +74,6 @@ class TickOutput:
     """Time spent in the estimator's step."""
 
 
-def width_points(metadata: Mapping[str, object]) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """Which frame points are left and right for eq. 5, from the artefact's contract (goatd.base.contract's own as a
-    fallback for an estimator without one, such as a test double)."""
-    contract = metadata.get("contract")
-    if isinstance(contract, Mapping):
-        left, right = contract.get("width_left_points"), contract.get("width_right_points")
-        if isinstance(left, list) and isinstance(right, list):
-            return tuple(int(i) for i in left), tuple(int(i) for i in right)
-    return WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
-
-
 class Controller:
     """Estimator, width, PID, mixing, morphing and the safety rules, tick by tick."""
 
@@ -111,9 +89,8 @@ class Controller:
         self.cfg = cfg
         self.control = control
         self.estimator = estimator
-        left, right = width_points(estimator.metadata)
+        self.estimate = EstimatePath(estimator, control)
         self.pid = VelocityPid.from_settings(control)
-        self.width = WidthSource.from_settings(control, left, right)
         self.mixer = WheelMixer.from_settings(control, rim_speed_limit_m_s(control, cfg.motors.wheels))
         start = (float(initial_tendon_m[0]), float(initial_tendon_m[1]))
         self.winch = RateLimiter(
@@ -237,30 +214,23 @@ class Controller:
             wheel_command_m_s=self.mixer.sides_m_s,
             winch_command_m=self.winch.values,
         )
-        outputs: npt.NDArray[np.float64] | None = None
-        policy_s = 0.0
         x = inputs_from_record(record) if motors is not None else None
         if x is not None and bool(np.isfinite(x).all()):
             gap = self._last_step_s is not None and now_s - self._last_step_s > self.cfg.daemon.estimator_gap_s
             if self._reset_requested or gap:
                 self._reset_estimator("request" if self._reset_requested else "gap")
-            started = time.perf_counter()
-            y = np.asarray(self.estimator.step(x), dtype=np.float64)
-            policy_s = time.perf_counter() - started
             self._last_step_s = now_s
-            if bool(np.isfinite(y).all()):
-                outputs = y
-            else:
-                faults.append("estimator.nonfinite")
-                self._reset_estimator("non-finite output")
-        elif motors is not None:
-            faults.append("estimator.inputs")  # an IMU vector missing or a reading non-finite
-
-        reading = self.width.update(outputs)
-        if reading.rejected and outputs is not None:
-            faults.append("estimator.width")
+        estimate = self.estimate.step(x)
+        outputs, reading, policy_s = estimate.outputs, estimate.width, estimate.policy_s
+        if estimate.fault == "estimator.nonfinite":
+            faults.append(estimate.fault)
+            self._reset_estimator("non-finite output")
+        elif estimate.fault == "estimator.width":
+            faults.append(estimate.fault)
             self._reset_estimator("implausible width")
-        est_lin, est_yaw = estimated_velocities(outputs) if outputs is not None else (math.nan, math.nan)
+        elif estimate.fault == "estimator.inputs" and motors is not None:
+            faults.append(estimate.fault)  # an IMU vector missing or a reading non-finite
+        est_lin, est_yaw = estimate.lin_m_s, estimate.yaw_rad_s
         if outputs is not None:
             self._last_outputs = outputs
 
@@ -312,6 +282,7 @@ class Controller:
             limited=limited,
             winch_target_m=self.winch_target_m,
             winch_goal_m=self.winch.values,
+            gyro_correction_rad_s=self.estimate.gyro.value_rad_s,
             faults=faults,
         )
         self.seq += 1
@@ -322,7 +293,7 @@ class Controller:
         self._winch_written_m = None
 
     def _reset_estimator(self, why: str) -> None:
-        self.estimator.reset()
+        self.estimate.reset()
         self.estimator_resets += 1
         self._reset_requested = False
         self.pid.reset()  # its memory came from the old hidden state's estimates

@@ -3,7 +3,9 @@
 ``state`` (``goatd.state/1``, every tick, built by :func:`state_message` from the controller's decisions):
 ``seq`` (one per tick), ``t`` (Unix s), ``frame_points`` (12 × [x, y, z] m, compliance-centric frame),
 ``lin_vel`` ([3] m/s), ``ang_vel`` ([3] rad/s), ``gravity`` ([3] unit) — all four null on a tick without an
-estimate —, ``width`` (m, what mixing used) and ``width_origin`` (estimated / fixed / last_good / fallback),
+estimate (``ang_vel`` gyro-corrected) —, ``gyro_correction`` (rad/s about the vertical, what the payload
+gyro's slow part added to the network's ``ang_vel``: goatd.daemon.estimate), ``width`` (m, what mixing used)
+and ``width_origin`` (estimated / fixed / last_good / fallback),
 ``cmd`` {"lin" m/s, "yaw" rad/s} (the clamped command in effect; zero after a timeout), ``pid`` {"lin", "yaw"}
 (what the controller adds to the command, û − v̂: eq. 3's correction, and on yaw heading hold's too) with
 "heading_hold" (true on a tick the heading is held), "heading_error" (rad, the heading estimated since the hold
@@ -59,6 +61,7 @@ def state_message(
     limited: str | None,
     winch_target_m: tuple[float, float],
     winch_goal_m: tuple[float, ...],
+    gyro_correction_rad_s: float,
     faults: Iterable[str],
 ) -> dict[str, Any]:
     """One tick's ``state``: ``outputs`` the estimator's (None on a tick without an estimate), ``cmd`` and ``pid``
@@ -72,6 +75,7 @@ def state_message(
         "lin_vel": None if outputs is None else outputs[LINEAR_VELOCITY_SLICE].tolist(),
         "ang_vel": None if outputs is None else outputs[ANGULAR_VELOCITY_SLICE].tolist(),
         "gravity": None if outputs is None else outputs[GRAVITY_SLICE].tolist(),
+        "gyro_correction": gyro_correction_rad_s,
         "width": width.width_m,
         "width_origin": width.origin,
         "cmd": {"lin": cmd[0], "yaw": cmd[1]},
@@ -146,7 +150,7 @@ def diag_message(
             "resyncs": imu.resyncs,
             "counter_gaps": imu.counter_gaps,
         },
-        "estimator": {"resets": c.estimator_resets, "width_rejected": c.width.rejected},
+        "estimator": {"resets": c.estimator_resets, "width_rejected": c.estimate.width.rejected},
         "commands": {
             "received": dict(c.commands.received),
             "rejected": dict(c.commands.rejected),
