@@ -69,6 +69,8 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
   heading_gain_per_s: 1.0      # 1/s; k_h: heading hold adds -k_h x heading error (rad) to the yaw command (rad/s)
   heading_max_error_rad: 0.5   # rad; the accumulated heading error is clamped to +-this
   heading_max_correction_rad_s: 0.3  # rad/s; heading hold's yaw-rate correction is clamped to +-this
+  heading_line_gain_rad_m: 1.0  # rad/m; k_y: heading hold also steers back to its start line (held heading shifted by -k_y x the offset); 0: heading alone
+  heading_max_cross_track_m: 1.0  # m; heading hold's dead-reckoned offset from its start line is clamped to +-this
   heading_yaw_threshold_rad_s: 0.02  # rad/s; |yaw command| below this counts as zero (heading held); at or above: hold dropped
   gyro_correction_s: 1.0       # s; each of two low-pass stages by which the estimated rotation about the vertical follows the payload gyro's slow part (95 % of a step in 4.7 s); 0: the network alone
   gyro_correction_max_rad_s: 0.3  # rad/s; the gyro correction is clamped to +-this

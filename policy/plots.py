@@ -52,7 +52,12 @@ STATIC_SCENARIOS: Final = (
 )
 MORPH_SCENARIO: Final = "morph_rover_sphere"
 YAW_SCENARIO: Final = "g_yawing_in_place"
-_STYLES: Final = {"estimator": ("tab:blue", "-"), "baseline": ("tab:orange", "--"), "ablation": ("tab:green", ":")}
+_STYLES: Final = {
+    "estimator": ("tab:blue", "-"),
+    "daemon": ("tab:purple", "-."),
+    "baseline": ("tab:orange", "--"),
+    "ablation": ("tab:green", ":"),
+}
 
 assert all(FRAME_POINTS[i].startswith(f"marker_rod_{rod.lower()}_") for rod, ix in ROD_POINTS.items() for i in ix)
 

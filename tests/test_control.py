@@ -713,13 +713,68 @@ def test_heading_hold_refuses_what_it_cannot_act_on() -> None:
     assert disabled.update(0.3, 0.0, 0.5, T) == HEADING_OFF
 
 
+def test_the_line_term_counts_the_offset_from_the_speed_and_heading_and_steers_against_it() -> None:
+    h = HeadingHold(
+        gain_per_s=1.0,
+        max_error_rad=0.5,
+        max_correction_rad_s=0.3,
+        yaw_threshold_rad_s=0.02,
+        max_dt_s=5 * T,
+        line_gain_rad_m=2.0,
+        max_cross_track_m=0.2,
+    )
+    h.update(0.4, 0.0, 0.0, T, 0.4)
+    turned = h.update(0.4, 0.0, 0.1 / T, T, 0.4)  # 0.1 rad to the left in one tick
+    assert turned.cross_track_m == pytest.approx(0.4 * math.sin(0.1) * T)
+    assert turned.correction_rad_s == pytest.approx(-(0.1 + 2.0 * turned.cross_track_m))
+    unknown = h.update(0.4, 0.0, 0.0, T, math.nan)  # no speed estimate: the offset stays put
+    assert unknown.cross_track_m == turned.cross_track_m
+    for _ in range(200):
+        far = h.update(0.4, 0.0, 0.0, T, 0.4)
+    assert far.cross_track_m == 0.2  # clamped
+    assert far.correction_rad_s == -0.3  # and the correction too
+    h.reset()
+    assert h.update(0.4, 0.0, 0.0, T, 0.4).cross_track_m == 0.0
+
+
+@pytest.mark.parametrize(("line_gain", "bound_m"), [(0.0, None), (1.0, 0.1)])
+def test_a_steady_unread_turn_leaves_the_line_with_the_heading_alone_and_not_with_the_line_term(
+    line_gain: float, bound_m: float | None
+) -> None:
+    """A unicycle at 0.4 m/s whose yaw rate is heading hold's correction plus a steady 0.05 rad/s turn that nothing
+    else answers (the yaw loop taken as perfect, the estimate as true): the heading alone settles at the angle that
+    cancels the turn and drifts off sideways; with the line term the offset settles near 0.05 / (k_h k_y)."""
+    h = HeadingHold(
+        gain_per_s=1.0,
+        max_error_rad=0.5,
+        max_correction_rad_s=0.3,
+        yaw_threshold_rad_s=0.02,
+        max_dt_s=5 * T,
+        line_gain_rad_m=line_gain,
+        max_cross_track_m=1.0,
+    )
+    heading_rad = y_m = 0.0
+    yaw_rad_s = 0.0
+    offsets = []
+    for _ in range(int(40.0 / T)):
+        terms = h.update(0.4, 0.0, yaw_rad_s, T, 0.4)
+        yaw_rad_s = terms.correction_rad_s + 0.05
+        heading_rad += yaw_rad_s * T
+        y_m += 0.4 * math.sin(heading_rad) * T
+        offsets.append(y_m)
+    if bound_m is None:
+        assert offsets[-1] > 0.6  # the heading is held, the line is not
+    else:
+        assert max(abs(v) for v in offsets) < bound_m and offsets[-1] == pytest.approx(0.05, abs=0.01)
+
+
 def heading_pid(**changes: object) -> VelocityPid:
     return VelocityPid.from_settings(dataclasses.replace(ControlSettings(), heading_hold=True, **changes))
 
 
 def test_the_correction_shifts_the_yaw_loops_command_and_is_reported_in_the_yaw_correction() -> None:
     assert paper_pid().heading is None  # the paper's controller: no heading hold at all
-    pid = heading_pid(heading_gain_per_s=2.0)
+    pid = heading_pid(heading_gain_per_s=2.0, heading_line_gain_rad_m=0.0)
     assert pid.heading is not None and pid.heading.max_dt_s == pytest.approx(5 * T)
     pid.update(0.3, 0.0, 0.3, 0.0, T)
     out = pid.update(0.3, 0.0, 0.3, 0.1, T)

@@ -531,8 +531,9 @@ class DriftingEstimator(FakeEstimator):
 
 def _drifting_rig(control: str = "heading_hold: true, command_timeout_s: 10.0") -> tuple[Rig, DriftingEstimator]:
     # The gyro correction off: the rig's IMU does not turn with the fake's veer, so the correction would take the
-    # bias away (goatd.daemon.estimate; tests/test_daemon_estimate.py), and heading hold is what is tested here.
-    rig = _rig(f"control: {{{control}, gyro_correction_s: 0.0}}\n")
+    # bias away (goatd.daemon.estimate; tests/test_daemon_estimate.py), and heading hold is what is tested here;
+    # the line term off, so that the correction is the heading's alone (tests/test_control.py tests the line).
+    rig = _rig(f"control: {{{control}, gyro_correction_s: 0.0, heading_line_gain_rad_m: 0.0}}\n")
     estimator = DriftingEstimator(rig.sim.sleep)
     rig.estimator = rig.controller.estimator = rig.controller.estimate.estimator = estimator
     return rig, estimator

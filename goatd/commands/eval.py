@@ -1,4 +1,5 @@
-"""``goatd eval``: the estimator, the classical baseline and the ungated ablation on a dataset's test split.
+"""``goatd eval``: the estimator (alone, and with the daemon's gyro correction after it as ``goatd run`` uses it),
+the classical baseline and the ungated ablation on a dataset's test split.
 
 Prints the report (policy/evaluation/: targets, comparison, the unforeseen faults, one Table I per estimator) and
 writes ``eval.md``, ``eval.json`` and the figures (policy/plots.py) into ``--out``. The baseline
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from policy import baseline, export
     from policy.data.build import build_split, read_manifest
     from policy.evaluation.report import write_reports
-    from policy.evaluation.scoring import EstimatorReport, evaluate
+    from policy.evaluation.scoring import EstimatorReport, GyroCorrectedStepper, evaluate
     from policy.evaluation.unforeseen import embedded_metrics, unforeseen_faults
 
     test_runs = build_split(data, args.split)
@@ -64,6 +65,13 @@ def run(args: argparse.Namespace) -> int:
     reports: dict[str, EstimatorReport] = {}
     estimator = export.load(args.model)
     reports["estimator"] = evaluate(estimator, test_runs, name="belief encoder", source=str(args.model))
+    # What goatd run's PID sees: the same network with the gyro correction after it (goatd.daemon.estimate).
+    reports["daemon"] = evaluate(
+        GyroCorrectedStepper(estimator),
+        test_runs,
+        name="belief encoder + gyro correction",
+        source="goatd run's estimate, control.gyro_correction_s at its default",
+    )
     calibration = baseline.calibrate(train_runs)
     reports["baseline"] = evaluate(
         baseline.ClassicalBaseline(calibration, gravity_source=args.baseline_gravity),

@@ -240,7 +240,7 @@ class VelocityPid:
             return VelocityCorrection(_passthrough(0.0), _passthrough(0.0), "idle")
         heading = HEADING_OFF
         if self.heading is not None:
-            heading = self.heading.update(cmd_lin_m_s, cmd_yaw_rad_s, est_yaw_rad_s, dt_s)
+            heading = self.heading.update(cmd_lin_m_s, cmd_yaw_rad_s, est_yaw_rad_s, dt_s, est_lin_m_s)
         return VelocityCorrection(
             self.forward.update(cmd_lin_m_s, est_lin_m_s, dt_s),
             self.yaw.update(cmd_yaw_rad_s + heading.correction_rad_s, est_yaw_rad_s, dt_s),

@@ -138,6 +138,17 @@ class ControlSettings:
     heading_max_correction_rad_s: float = setting(
         0.3, unit="rad/s", doc="heading hold's yaw-rate correction is clamped to +-this", gt=0.0, le=10.0
     )
+    heading_line_gain_rad_m: float = setting(
+        1.0,
+        unit="rad/m",
+        doc="k_y: heading hold also steers back to the line it began on, the held heading shifted by -k_y x the "
+        "cross-track offset dead-reckoned from the estimated speed and heading; 0: the heading alone",
+        ge=0.0,
+        le=20.0,
+    )
+    heading_max_cross_track_m: float = setting(
+        1.0, unit="m", doc="heading hold's dead-reckoned cross-track offset is clamped to +-this", gt=0.0, le=10.0
+    )
     heading_yaw_threshold_rad_s: float = setting(
         0.02,
         unit="rad/s",

@@ -9,9 +9,10 @@ and ``width_origin`` (estimated / fixed / last_good / fallback),
 ``cmd`` {"lin" m/s, "yaw" rad/s} (the clamped command in effect; zero after a timeout), ``pid`` {"lin", "yaw"}
 (what the controller adds to the command, û − v̂: eq. 3's correction, and on yaw heading hold's too) with
 "heading_hold" (true on a tick the heading is held), "heading_error" (rad, the heading estimated since the hold
-began, counter-clockwise positive; 0 when not held) and "heading_correction" (rad/s, heading hold's part of
-pid.yaw), ``wheels`` {"left", "right"} (rim speed goals, m/s) and
-"limited" (null, speed, accel or speed+accel: which limit changed eq. 4's mix), ``winches`` {"target", "goal"}
+began, counter-clockwise positive; 0 when not held), "heading_correction" (rad/s, heading hold's part of
+pid.yaw) and "cross_track" (m, the offset from the line the hold began on, left positive; 0 when not held),
+``wheels`` {"left", "right"} (rim speed goals, m/s) and "limited" (null, speed, accel or speed+accel: which
+limit changed eq. 4's mix), ``winches`` {"target", "goal"}
 ([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout, imu.stale,
 imu.stop, motors.read, motors.timeout, motors.busy, motors.hardware.<role>:<bits>, estimator.nonfinite,
 estimator.width, estimator.inputs), ``timing`` (the previous tick's stage times, s, added by the scheduler: a
@@ -85,6 +86,7 @@ def state_message(
             "heading_hold": heading.engaged,
             "heading_error": heading.error_rad,
             "heading_correction": heading.correction_rad_s,
+            "cross_track": heading.cross_track_m,
         },
         "wheels": {"left": sides_m_s[0], "right": sides_m_s[1], "limited": limited},
         "winches": {"target": list(winch_target_m), "goal": list(winch_goal_m)},

@@ -1,7 +1,8 @@
 """The evaluation's report: ``eval.md`` for people, ``eval.json`` (schema ``goatd.eval/1``) for tools.
 
-The reports are keyed by role (:data:`ROLES`: the shipped estimator, the classical baseline, the ungated
-ablation). The Markdown holds the targets (:mod:`policy.evaluation.targets`), a comparison of the roles' headline
+The reports are keyed by role (:data:`ROLES`: the shipped estimator, the same with the daemon's gyro
+correction after it, the classical baseline, the ungated ablation). The Markdown holds the targets
+(:mod:`policy.evaluation.targets`), a comparison of the roles' headline
 figures, the unforeseen faults (:mod:`policy.evaluation.unforeseen`: the belief encoder against the ablation on the
 ``u_*`` scenarios no training run shows), then one Table I per role in the paper's column order: its scenario
 rows, the Mean and Std Dev. rows, and below them the scenarios outside Table I (listed, not in the mean). The JSON
@@ -31,8 +32,9 @@ from policy.evaluation.scoring import (
 from policy.evaluation.targets import TargetCheck, check_targets
 from policy.evaluation.unforeseen import FIGURES, PREFIX, TENDON_FAULTS, FaultRow, unforeseen_faults
 
-ROLES: Final = ("estimator", "baseline", "ablation")
-"""The estimators a report compares: the shipped model, the classical baseline, the ungated ablation."""
+ROLES: Final = ("estimator", "daemon", "baseline", "ablation")
+"""The estimators a report compares: the shipped model, the shipped model as goatd run uses it (gyro-corrected),
+the classical baseline, the ungated ablation."""
 SCHEMA: Final = "goatd.eval/1"
 
 COLUMN_HEADERS: Final[dict[str, str]] = {

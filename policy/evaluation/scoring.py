@@ -35,7 +35,9 @@ from typing import TYPE_CHECKING, Any, Final, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from goatd.base.contract import N_INPUTS, N_OUTPUTS
+from goatd.base.contract import N_INPUTS, N_OUTPUTS, RATE_HZ
+from goatd.control.settings import ControlSettings
+from goatd.daemon.estimate import GyroCorrection
 from policy.data.build import RunData
 from policy.evaluation.metrics import METRICS, ErrorSums, EvaluationError, FloatArray
 
@@ -80,6 +82,24 @@ class ModelStepper:
             x_t = torch.as_tensor(np.asarray(x, dtype=np.float32))
             y, self._h = self.model.forward_step(x_t, self._h)
         return np.asarray(y.numpy(), dtype=np.float64)
+
+
+class GyroCorrectedStepper:
+    """A stepper followed by the daemon's gyro correction (goatd.daemon.estimate.GyroCorrection, the configured
+    defaults): the estimate ``goatd run``'s PID sees, scored on the same runs as the network alone."""
+
+    def __init__(self, inner: Stepper, control: ControlSettings | None = None) -> None:
+        settings = control or ControlSettings()
+        self.inner = inner
+        self.gyro = GyroCorrection(settings.gyro_correction_s, 1.0 / RATE_HZ, settings.gyro_correction_max_rad_s)
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.gyro.reset()
+
+    def step(self, x: FloatArray) -> FloatArray:
+        y = np.asarray(self.inner.step(x), dtype=np.float64)
+        return self.gyro.apply(np.asarray(x, dtype=np.float64), y) if bool(np.isfinite(y).all()) else y
 
 
 # --- stepping -----------------------------------------------------------------------------------------------
