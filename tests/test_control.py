@@ -723,18 +723,18 @@ def test_the_line_term_counts_the_offset_from_the_speed_and_heading_and_steers_a
         line_gain_rad_m=2.0,
         max_cross_track_m=0.2,
     )
-    h.update(0.4, 0.0, 0.0, T, 0.4)
-    turned = h.update(0.4, 0.0, 0.1 / T, T, 0.4)  # 0.1 rad to the left in one tick
+    h.update(0.4, 0.0, 0.0, T, est_lin_m_s=0.4)
+    turned = h.update(0.4, 0.0, 0.1 / T, T, est_lin_m_s=0.4)  # 0.1 rad to the left in one tick
     assert turned.cross_track_m == pytest.approx(0.4 * math.sin(0.1) * T)
     assert turned.correction_rad_s == pytest.approx(-(0.1 + 2.0 * turned.cross_track_m))
-    unknown = h.update(0.4, 0.0, 0.0, T, math.nan)  # no speed estimate: the offset stays put
+    unknown = h.update(0.4, 0.0, 0.0, T, est_lin_m_s=math.nan)  # no speed estimate: the offset stays put
     assert unknown.cross_track_m == turned.cross_track_m
     for _ in range(200):
-        far = h.update(0.4, 0.0, 0.0, T, 0.4)
+        far = h.update(0.4, 0.0, 0.0, T, est_lin_m_s=0.4)
     assert far.cross_track_m == 0.2  # clamped
     assert far.correction_rad_s == -0.3  # and the correction too
     h.reset()
-    assert h.update(0.4, 0.0, 0.0, T, 0.4).cross_track_m == 0.0
+    assert h.update(0.4, 0.0, 0.0, T, est_lin_m_s=0.4).cross_track_m == 0.0
 
 
 @pytest.mark.parametrize(("line_gain", "bound_m"), [(0.0, None), (1.0, 0.1)])
@@ -757,7 +757,7 @@ def test_a_steady_unread_turn_leaves_the_line_with_the_heading_alone_and_not_wit
     yaw_rad_s = 0.0
     offsets = []
     for _ in range(int(40.0 / T)):
-        terms = h.update(0.4, 0.0, yaw_rad_s, T, 0.4)
+        terms = h.update(0.4, 0.0, yaw_rad_s, T, est_lin_m_s=0.4)
         yaw_rad_s = terms.correction_rad_s + 0.05
         heading_rad += yaw_rad_s * T
         y_m += 0.4 * math.sin(heading_rad) * T
@@ -766,6 +766,36 @@ def test_a_steady_unread_turn_leaves_the_line_with_the_heading_alone_and_not_wit
         assert offsets[-1] > 0.6  # the heading is held, the line is not
     else:
         assert max(abs(v) for v in offsets) < bound_m and offsets[-1] == pytest.approx(0.05, abs=0.01)
+
+
+@pytest.mark.parametrize("line_gain", [0.0, 1.0])
+def test_a_crab_the_estimator_reads_is_steered_against_by_the_line_term(line_gain: float) -> None:
+    """The rover slides sideways at 0.05 m/s while pointing ahead (a weak front wheel), and the estimate reads it:
+    the heading alone is held and the robot slides 2 m off in 40 s; the line term turns it into the slide by the
+    crab angle, atan(0.05 / 0.4), and the offset settles where that angle is k_y times it."""
+    h = HeadingHold(
+        gain_per_s=1.0,
+        max_error_rad=0.5,
+        max_correction_rad_s=0.3,
+        yaw_threshold_rad_s=0.02,
+        max_dt_s=5 * T,
+        line_gain_rad_m=line_gain,
+        max_cross_track_m=1.0,
+    )
+    heading_rad = y_m = yaw_rad_s = 0.0
+    offsets = []
+    for _ in range(int(40.0 / T)):
+        terms = h.update(0.4, 0.0, yaw_rad_s, T, est_lin_m_s=0.4, est_side_m_s=-0.05)
+        yaw_rad_s = terms.correction_rad_s
+        heading_rad += yaw_rad_s * T
+        y_m += (0.4 * math.sin(heading_rad) - 0.05 * math.cos(heading_rad)) * T
+        offsets.append(y_m)
+    if line_gain == 0.0:
+        assert offsets[-1] == pytest.approx(-2.0, abs=0.01) and heading_rad == 0.0
+    else:
+        crab = math.atan(0.05 / 0.4)
+        assert heading_rad == pytest.approx(crab, abs=0.005) and offsets[-1] == pytest.approx(-crab, abs=0.01)
+        assert min(offsets) > -0.2
 
 
 def heading_pid(**changes: object) -> VelocityPid:

@@ -154,7 +154,10 @@ def generate_run(
     burst = NoiseBurst()
     driver: OpenLoopDriver = OpenLoopDriver(robot)
     if spec.estimator is not None:
-        control = ControlSettings()
+        # The rollouts drive on the network alone, without the daemon's gyro correction: DAgger wants the states
+        # the learner's own errors lead to (a drift it under-reads left uncorrected), and those are what the
+        # network must learn to read; the correction is a fixed stage after it, measured live (make live-eval).
+        control = replace(ControlSettings(), gyro_correction_s=0.0)
         estimator = load_estimator(spec.estimator, threads=1)
         driver = EstimatorDriver(robot, control, rim_speed_limit_m_s(control, motors.wheels), rng, estimator)
     elif scenario.closed_loop:

@@ -156,7 +156,8 @@ class EstimatorDriver(ClosedLoopDriver):
 
     Per tick, :meth:`observe` gets the sensors record the daemon would have built (the one the log stores) and
     steps the daemon's own estimate path on it (``inputs_from_record``, then goatd.daemon.estimate.EstimatePath:
-    the network, the gyro correction, the width with its fallbacks, the velocities). As in the daemon, a record
+    the network, the gyro correction where ``control`` enables it, the width with its fallbacks, the velocities;
+    DAgger's rollouts turn the correction off, bench.sim.dataset says why). As in the daemon, a record
     without finite inputs skips the step, and a non-finite output or an implausible width resets the hidden
     state. The estimate then feeds :class:`ClosedLoopDriver`'s PID and mixer in place of the truth.
     """

@@ -8,15 +8,17 @@ compliance-centric frame's angular velocity z: counter-clockwise seen from above
 dt the time since the previous tick::
 
     e_k = clamp(e_{k-1} + ω̂_k dt, ±heading_max_error_rad)        heading error: left of the held heading > 0
-    y_k = clamp(y_{k-1} + û_k sin(e_k) dt, ±heading_max_cross_track_m)   cross-track offset: left of the line > 0
+    y_k = clamp(y_{k-1} + (û_k sin e_k + v̂_k cos e_k) dt, ±heading_max_cross_track_m)   offset: left of the line > 0
     c_k = clamp(−k_h (e_k + k_y y_k), ±heading_max_correction_rad_s)   the yaw-rate correction
     v̂_φ + c_k                                                     what the yaw loop (eq. 3) is asked to track
 
-with k_h = heading_gain_per_s, k_y = heading_line_gain_rad_m and û the estimated forward speed. The y term holds
-the line the hold began on, not only its heading: a weak wheel turns the robot before the yaw loop can answer,
-and the heading won back afterwards leaves the offset built up meanwhile (measured: 0.65 m within 8 s with the
-front-right wheel at 75 %). With the yaw loop fast against the heading loop, ÿ + k_h ẏ + k_h û k_y y = 0: damping
-ζ = √(k_h / (4 û k_y)), 0.8 at 0.4 m/s with k_h 1/s and k_y 1 rad/m, more at lower speeds; k_y 0 is heading alone.
+with k_h = heading_gain_per_s, k_y = heading_line_gain_rad_m, û and v̂ the estimated forward and side speeds (the
+frame's x and y, left positive). The y term holds the line the hold began on, not only its heading: a weak wheel
+turns the robot before the yaw loop can answer, and the heading won back afterwards leaves the offset built up
+meanwhile (measured: 0.65 m within 8 s with the front-right wheel at 75 %); a weak front wheel also makes the
+rover crab, its heading held while it slides sideways (the v̂ term). With the yaw loop fast against the heading
+loop, ÿ + k_h ẏ + k_h û k_y y = 0: damping ζ = √(k_h / (4 û k_y)), 0.8 at 0.4 m/s with k_h 1/s and k_y 1 rad/m,
+more at lower speeds; k_y 0 is heading alone.
 
 A robot drifting left (ω̂ > 0) builds a positive error and is steered right (c < 0). At steady state the
 estimated yaw rate is zero and the error is what it takes to keep it there (a sub-threshold yaw command included:
@@ -28,7 +30,8 @@ reset. A tick later than ``max_dt_s`` integrates at most ``max_dt_s``, as the PI
 
 The heading and the offset are dead reckoning on the estimate: they hold what the estimator sees. A bias b in the
 yaw estimate is held as a true turn at −b (the daemon's gyro correction keeps b to the gyro's own bias,
-goatd.daemon.estimate), an error in the speed scales the offset; the frame's side slip is not counted. A global
+goatd.daemon.estimate), an error in the speeds moves the offset; a side slip counts as far as the estimator
+reads it, and no onboard sensor measures a steady one directly. A global
 reference (SLAM, GNSS, a compass) is what would remove them.
 """
 
@@ -136,10 +139,13 @@ class HeadingHold:
         cmd_yaw_rad_s: float,
         est_yaw_rad_s: float,
         dt_s: float,
+        *,
         est_lin_m_s: float = math.nan,
+        est_side_m_s: float = 0.0,
     ) -> HeadingTerms:
         """One tick: the commands (m/s, rad/s), the estimated yaw rate (rad/s), dt_s since the previous tick and the
-        estimated forward speed (m/s; non-finite: the offset is not advanced this tick)."""
+        estimated forward and side speeds (m/s; a non-finite forward speed: the offset is not advanced this tick, a
+        non-finite side speed counts as 0)."""
         if not (math.isfinite(cmd_lin_m_s) and math.isfinite(cmd_yaw_rad_s)):
             raise ControlError(f"commands must be finite, found lin {cmd_lin_m_s!r}, yaw {cmd_yaw_rad_s!r}")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
@@ -157,7 +163,8 @@ class HeadingHold:
         self._error_rad = min(bound, max(-bound, self._error_rad + est_yaw_rad_s * dt_s))
         if self.line_gain_rad_m > 0.0 and math.isfinite(est_lin_m_s):
             side = self.max_cross_track_m
-            moved = est_lin_m_s * math.sin(self._error_rad) * dt_s
+            side_m_s = est_side_m_s if math.isfinite(est_side_m_s) else 0.0
+            moved = (est_lin_m_s * math.sin(self._error_rad) + side_m_s * math.cos(self._error_rad)) * dt_s
             self._cross_track_m = min(side, max(-side, self._cross_track_m + moved))
         limit = self.max_correction_rad_s
         target = self._error_rad + self.line_gain_rad_m * self._cross_track_m

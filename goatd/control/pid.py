@@ -225,9 +225,17 @@ class VelocityPid:
             self.heading.reset()
 
     def update(
-        self, cmd_lin_m_s: float, cmd_yaw_rad_s: float, est_lin_m_s: float, est_yaw_rad_s: float, dt_s: float
+        self,
+        cmd_lin_m_s: float,
+        cmd_yaw_rad_s: float,
+        est_lin_m_s: float,
+        est_yaw_rad_s: float,
+        dt_s: float,
+        *,
+        est_side_m_s: float = 0.0,
     ) -> VelocityCorrection:
-        """One tick: commanded and estimated forward velocity and yaw rate; dt_s since the previous tick."""
+        """One tick: commanded and estimated forward velocity and yaw rate; dt_s since the previous tick; the
+        estimated side speed (m/s, left positive) for heading hold's line term."""
         if not (math.isfinite(cmd_lin_m_s) and math.isfinite(cmd_yaw_rad_s)):
             raise ControlError(f"commands must be finite, found lin {cmd_lin_m_s!r}, yaw {cmd_yaw_rad_s!r}")
         if not self.enabled:
@@ -240,7 +248,9 @@ class VelocityPid:
             return VelocityCorrection(_passthrough(0.0), _passthrough(0.0), "idle")
         heading = HEADING_OFF
         if self.heading is not None:
-            heading = self.heading.update(cmd_lin_m_s, cmd_yaw_rad_s, est_yaw_rad_s, dt_s, est_lin_m_s)
+            heading = self.heading.update(
+                cmd_lin_m_s, cmd_yaw_rad_s, est_yaw_rad_s, dt_s, est_lin_m_s=est_lin_m_s, est_side_m_s=est_side_m_s
+            )
         return VelocityCorrection(
             self.forward.update(cmd_lin_m_s, est_lin_m_s, dt_s),
             self.yaw.update(cmd_yaw_rad_s + heading.correction_rad_s, est_yaw_rad_s, dt_s),

@@ -246,7 +246,9 @@ class Controller:
                 self.pid.reset()
                 command = self.mixer.ramp_to_zero(dt_s)
             else:
-                correction = self.pid.update(self.cmd_lin_m_s, self.cmd_yaw_rad_s, est_lin, est_yaw, dt_s)
+                correction = self.pid.update(
+                    self.cmd_lin_m_s, self.cmd_yaw_rad_s, est_lin, est_yaw, dt_s, est_side_m_s=estimate.side_m_s
+                )
                 pid_lin, pid_yaw = correction.lin.correction, correction.yaw_correction_rad_s
                 heading = correction.heading
                 command = self.mixer.step(correction.lin.output, correction.yaw.output, reading.width_m, dt_s)

@@ -35,7 +35,13 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from goatd.base.contract import ANGULAR_VELOCITY_SLICE, GRAVITY_SLICE, WIDTH_LEFT_POINTS, WIDTH_RIGHT_POINTS
+from goatd.base.contract import (
+    ANGULAR_VELOCITY_SLICE,
+    GRAVITY_SLICE,
+    LINEAR_VELOCITY_SLICE,
+    WIDTH_LEFT_POINTS,
+    WIDTH_RIGHT_POINTS,
+)
 from goatd.control.mixing import WidthReading, WidthSource
 from goatd.control.pid import estimated_velocities
 from goatd.control.settings import ControlSettings
@@ -129,6 +135,8 @@ class Estimate:
     """Estimated forward speed (NaN without outputs)."""
     yaw_rad_s: float
     """Estimated yaw rate about the frame's Z (NaN without outputs)."""
+    side_m_s: float
+    """Estimated side speed, the frame's y, left positive (NaN without outputs)."""
     fault: str | None
     """estimator.inputs (not stepped: an input missing or non-finite), estimator.nonfinite, estimator.width
     (outputs given but W implausible); on the last two the caller resets (:meth:`EstimatePath.reset`)."""
@@ -168,4 +176,5 @@ class EstimatePath:
         if reading.rejected and outputs is not None:
             fault = "estimator.width"
         lin, yaw = estimated_velocities(outputs) if outputs is not None else (math.nan, math.nan)
-        return Estimate(outputs, reading, lin, yaw, fault, policy_s)
+        side = float(outputs[LINEAR_VELOCITY_SLICE][1]) if outputs is not None else math.nan
+        return Estimate(outputs, reading, lin, yaw, side, fault, policy_s)
