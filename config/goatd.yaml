@@ -58,9 +58,9 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
     paper:                     # the paper's gains
       forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}   # forward velocity (paper: 1 / 0 / 0.1); integral term <= 0.2 m/s
       yaw: {kp: 1.0, ki: 0.01, kd: 0.01, integral_limit: 0.5}     # yaw rate (paper: 1 / 0.01 / 0.01); integral term <= 0.5 rad/s
-    tuned:                     # PROVISIONAL until a seeded tuning run on the bench (make tune) sets both loops
-      forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}   # forward velocity: the paper's gains for now
-      yaw: {kp: 2.0, ki: 0.1, kd: 0.01, integral_limit: 0.5}      # yaw rate: make closed-loop's stiffer gains (2 / 0.1 / 0.01) for now
+    tuned:                     # make tune's yaw gains (bench/tune.py, seeded; reports/tune/), the paper's forward gains
+      forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}   # forward velocity: the paper's gains
+      yaw: {kp: 5.0, ki: 0.427, kd: 0.00101, integral_limit: 0.5}  # yaw rate: make tune's winner (K_p on its search bound)
   forward: null                # replaces the profile's forward gains, all four keys as above; null: the profile's
   yaw: null                    # replaces the profile's yaw gains, all four keys as above; null: the profile's
   derivative_filter_s: 0.0     # s; low-pass time constant on the derivative (of the measurement); 0 = none, as the paper

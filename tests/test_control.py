@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -511,11 +512,13 @@ def gains_of(pid: VelocityPid) -> tuple[PidGainsSettings, PidGainsSettings]:
     return pid.forward.gains, pid.yaw.gains
 
 
-def test_the_default_file_ships_the_paper_profile_and_the_provisional_tuned_one() -> None:
+def test_the_default_file_ships_the_paper_profile_and_the_tuning_runs_winner() -> None:
     control = config.load(DEFAULT_CONFIG).control
     assert (control.profile, control.profiles.paper, control.profiles.tuned) == ("paper", PAPER_GAINS, TUNED_GAINS)
     assert TUNED_GAINS.forward == PAPER_GAINS.forward
-    assert (TUNED_GAINS.yaw.kp, TUNED_GAINS.yaw.ki, TUNED_GAINS.yaw.kd) == (2.0, 0.1, 0.01)
+    tune = DEFAULT_CONFIG.parents[1] / "reports" / "tune" / "tune.json"
+    winner = json.loads(tune.read_text())["winner"]["gains"]
+    assert (TUNED_GAINS.yaw.kp, TUNED_GAINS.yaw.ki, TUNED_GAINS.yaw.kd) == (winner["kp"], winner["ki"], winner["kd"])
     assert gains_of(VelocityPid.from_settings(control)) == (PAPER_GAINS.forward, PAPER_GAINS.yaw)
 
 
@@ -544,7 +547,7 @@ def test_forward_or_yaw_replaces_one_loop_of_the_chosen_profile() -> None:
     assert gains_of(VelocityPid.from_settings(control))[0].kp == 0.5
     summary = control.gains_summary()
     assert "profile tuned" in summary and "forward kp 0.5 ki 0.02 kd 0 integral_limit 0.1 (control.forward)" in summary
-    assert "yaw kp 2 ki 0.1 kd 0.01 integral_limit 0.5 (control.profiles.tuned.yaw)" in summary
+    assert "yaw kp 5 ki 0.427 kd 0.00101 integral_limit 0.5 (control.profiles.tuned.yaw)" in summary
 
 
 def test_profile_problems_are_named() -> None:
@@ -571,7 +574,7 @@ def test_check_config_shows_the_gains_in_force(tmp_path: Path, capsys: pytest.Ca
     assert yaml.safe_load(out)["control"]["profile"] == "tuned"  # still the resolved config, as YAML
     (last,) = out.splitlines()[-1:]
     assert last.startswith("# PID gains in force, profile tuned: ") and last.endswith("; heading hold on")
-    assert "yaw kp 2 ki 0.1 kd 0.01 integral_limit 0.5 (control.profiles.tuned.yaw)" in last
+    assert "yaw kp 5 ki 0.427 kd 0.00101 integral_limit 0.5 (control.profiles.tuned.yaw)" in last
 
 
 def test_heading_settings_problems() -> None:

@@ -56,10 +56,12 @@ PAPER_GAINS = GainProfile(
 
 TUNED_GAINS = GainProfile(
     forward=PAPER_GAINS.forward,
-    yaw=PidGainsSettings(kp=2.0, ki=0.1, kd=0.01, integral_limit=0.5),
+    yaw=PidGainsSettings(kp=5.0, ki=0.427, kd=0.00101, integral_limit=0.5),
 )
-"""Provisional: the paper's forward gains and the closed-loop experiment's stiffer yaw gains (2 / 0.1 / 0.01),
-until a seeded tuning run on the bench chooses both loops'."""
+"""The paper's forward gains and the yaw gains of ``make tune`` (bench/tune.py, seeds 1 2 3, search seed 0, run on
+2026-12-18: the winner of 12 candidates, mean score 2.74 against the paper's 7.9; reports/tune/). Its K_p sits on
+the search's upper bound (5): the score counts the steady yaw error and the broken wheel's drift, not the wheel
+effort or the frame's rocking, which a stiffer loop stirs."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,5 +70,5 @@ class ProfilesSettings:
 
     paper: GainProfile = setting(PAPER_GAINS, doc="the paper's gains (eq. 3 as published): the default profile")
     tuned: GainProfile = setting(
-        TUNED_GAINS, doc="stiffer gains for the same equations (provisional: the closed-loop experiment's yaw gains)"
+        TUNED_GAINS, doc="stiffer gains for the same equations: the yaw loop's from the seeded tuning run (make tune)"
     )
