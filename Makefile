@@ -74,7 +74,7 @@ eval: $(STAMP)
 
 # The paper's closed-loop experiments (yaw tracking with fixed / estimated W, without the PID and with its paper
 # and tuned profiles; two broken wheels open loop, closed loop with either profile and with heading hold, up to
-# 40 s each): the real daemon driving fresh simulated robots, 3 noise seeds, about 25 minutes on 2 cores, into
+# 40 s each): the real daemon driving fresh simulated robots, 3 noise seeds, about 14 minutes on 2 cores, into
 # reports/closed_loop/. Exits 0 with targets missed (the report says which); --strict exits 1 instead.
 closed-loop: $(STAMP)
 	$(BIN)/python -m bench.closed_loop --seeds 1 2 3 --out reports/closed_loop

@@ -233,12 +233,16 @@ def update_metadata(path: str | os.PathLike[str], updates: Mapping[str, object])
     if clash:
         raise ValueError(f"metadata keys reserved for the artefact format: {sorted(clash)}")
     module, metadata = _open(name)
+    before = json.dumps(metadata, indent=1, allow_nan=False)
     metadata |= dict(updates)
     try:
         meta_json = json.dumps(metadata, indent=1, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise ValueError(f"metadata is not plain JSON: {e}") from e
-    _save_atomically(module, Path(name), meta_json)
+    if meta_json != before:
+        # Rewritten only on a change: a TorchScript archive names its folder after the temporary file, so an
+        # identical rewrite would still change the bytes (and churn a committed artefact).
+        _save_atomically(module, Path(name), meta_json)
     return cast(dict[str, object], json.loads(meta_json))
 
 

@@ -371,9 +371,13 @@ def test_goatd_eval_writes_the_report_and_refuses_missing_files(
     assert "## Targets" in printed and "ablation: ungated" in printed
     assert {p.name for p in out.iterdir()} >= {"eval.md", "eval.json", "shape_a_static_circle.png"}
     document = json.loads((out / "eval.json").read_text(encoding="utf-8"))
-    assert set(document["estimators"]) == {"estimator", "baseline", "ablation"}
+    assert set(document["estimators"]) == {"estimator", "daemon", "baseline", "ablation"}
     # The same artefact as the estimator and the ablation: the same numbers.
     assert document["comparison"]["estimator"] == document["comparison"]["ablation"]
+    # The daemon's estimate is the network's with the gyro correction: only the rates can differ.
+    daemon, alone = document["comparison"]["daemon"], document["comparison"]["estimator"]
+    for figure in ("frame_points_mm", "linear_velocity_mm_s", "gravity_deg", "width_mm"):
+        assert daemon[figure] == alone[figure]
 
     assert cli.main(["eval", "--model", str(tmp_path / "nope.pt"), "--data", str(dataset), "--out", str(out)]) == 1
     assert "nope.pt: no such file" in capsys.readouterr().err

@@ -261,3 +261,7 @@ def test_metadata_can_be_added_after_training_without_touching_the_network(artef
     assert oct(artefact.stat().st_mode & 0o777) == "0o644"
     with pytest.raises(ValueError, match="reserved"):
         update_metadata(artefact, {"format": "other"})
+    # The same metadata again leaves the file's bytes alone (a committed artefact does not churn).
+    written_bytes = artefact.read_bytes()
+    update_metadata(artefact, {"metrics": {"evaluation": {"frame_points_mm": 12.5}}})
+    assert artefact.read_bytes() == written_bytes
