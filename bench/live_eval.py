@@ -136,7 +136,15 @@ TARGETS = Targets()
 ERRORS = ("u_x_mae_m_s", "yaw_mae_rad_s")
 GAINS = ("u_x_gain", "yaw_gain")
 LABELS = {"u_x_mae_m_s": "u_x MAE", "yaw_mae_rad_s": "yaw MAE", "u_x_gain": "u_x gain", "yaw_gain": "yaw gain"}
-MEANS = ("coverage", "u_x_true_m_s", "u_x_estimate_m_s", "yaw_true_rad_s", "yaw_estimate_rad_s")
+MEANS = (
+    "coverage",
+    "u_x_true_m_s",
+    "u_x_estimate_m_s",
+    "yaw_true_rad_s",
+    "yaw_estimate_rad_s",
+    "u_y_true_m_s",
+    "u_y_estimate_m_s",
+)
 
 
 def score_run(recording: Recording, script: Script, truth: Truth, estimates: Estimates) -> dict[str, WindowScore]:
@@ -279,8 +287,8 @@ def markdown(report: dict[str, Any]) -> str:
         "## What the robot did and what the daemon read (means over the scored part)",
         "",
         "| segment | drive | ticks compared % | u_x true m/s | u_x estimated m/s | yaw true rad/s | yaw estimated "
-        "rad/s |",
-        "|---|---|---|---|---|---|---|",
+        "rad/s | u_y true m/s | u_y estimated m/s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary["rows"]:
         c = row["cells"]
@@ -288,7 +296,8 @@ def markdown(report: dict[str, Any]) -> str:
             f"| {row['segment']} | {segments[row['segment']]['what']} | {_cell(c['coverage'], 100, 0, n)} | "
             f"{_cell(c['u_x_true_m_s'], 1, 3, n)} | "
             f"{_cell(c['u_x_estimate_m_s'], 1, 3, n)} | {_cell(c['yaw_true_rad_s'], 1, 3, n)} | "
-            f"{_cell(c['yaw_estimate_rad_s'], 1, 3, n)} |"
+            f"{_cell(c['yaw_estimate_rad_s'], 1, 3, n)} | {_cell(c['u_y_true_m_s'], 1, 3, n)} | "
+            f"{_cell(c['u_y_estimate_m_s'], 1, 3, n)} |"
         )
     walls = ", ".join(f"seed {r['seed']} {r['wall_s']:.0f} s" for r in report["runs"])
     lags = ", ".join(

@@ -57,6 +57,21 @@ def test_truth_is_the_frames_forward_speed_and_yaw_rate_at_the_ticks() -> None:
     assert yaw == pytest.approx(np.full(len(ticks), -0.7), abs=1e-4)
 
 
+def test_a_crab_is_read_as_the_frames_side_speed_and_reported_beside_the_estimates() -> None:
+    """A rover pointing ahead while it slides right at 0.05 m/s (a weak front wheel): u_y -0.05 in the truth, and
+    compare() puts the truth's and the estimate's mean side speeds in the score (no target on them)."""
+    t = T0 + np.arange(0.0, 10.0, 0.01)
+    xy = np.stack([0.3 * (t - T0), -0.05 * (t - T0)], axis=1)
+    truth = truth_from_mocap(_frames(t, xy, np.zeros(len(t)), 100.0))
+    ticks = T0 + 1.003 + np.arange(0.0, 8.0, 1 / RATE_HZ)
+    assert truth.side_at(ticks) == pytest.approx(np.full(len(ticks), -0.05), abs=1e-4)
+    states = [{"t": float(k), "lin_vel": [0.3, -0.01, 0.0], "ang_vel": [0.0, 0.0, 0.0], "width": 0.5} for k in ticks]
+    score = compare(truth, estimates_from_states(states), T0 + 1.0, T0 + 9.0, rate_hz=RATE_HZ, gain_floor=(0.02, 0.03))
+    assert score.u_y_true_m_s == pytest.approx(-0.05, abs=1e-4) and score.u_y_estimate_m_s == pytest.approx(-0.01)
+    unknown = Truth(truth.t_s, truth.u_x_m_s, truth.yaw_rate_rad_s)  # a truth without the side speed
+    assert np.isnan(unknown.side_at(ticks)).all()
+
+
 def test_a_simulator_behind_real_time_is_read_at_the_host_time_it_showed_the_motion() -> None:
     # 125 frames a simulated second, computed at 80 % of real time (its stamps, on the simulation's clock, fall
     # behind the host's by 0.2 s every second), each delivered 1-6 ms late and one in fifty 40 ms late.

@@ -21,7 +21,7 @@ its slice was computed, measured from when the frames arrived: the instant the d
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,8 @@ FloatArray = npt.NDArray[np.float64]
 
 U_X = 36
 """Index of the frame's forward velocity in the estimator's outputs (goatd.base.contract.OUTPUTS)."""
+U_Y = 37
+"""Index of the frame's side velocity (left positive)."""
 YAW = 41
 """Index of the frame's yaw rate (angular velocity about its Z axis)."""
 
@@ -127,6 +129,9 @@ class Truth:
     """Longest interval between two frames across which :meth:`at` interpolates."""
     lag_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     """(N,) how far the simulator was behind real time at each frame (t_s minus the stamp); empty: not known."""
+    u_y_m_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """(N,) the side velocity, left positive (a crab or a slide: heading hold's line term reads its estimate);
+    empty: not known."""
 
     def at(self, t_s: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """(u_x, yaw rate) at the instants ``t_s``, linearly interpolated between the two frames around each;
@@ -144,6 +149,14 @@ class Truth:
             v = np.interp(q, self.t_s, series)
             values.append(np.where(ok & np.isfinite(series[before]) & np.isfinite(series[after]), v, np.nan))
         return values[0], values[1]
+
+    def side_at(self, t_s: npt.ArrayLike) -> FloatArray:
+        """u_y at the instants ``t_s``, with :meth:`at`'s rules (NaN everywhere where it is not known)."""
+        q = np.asarray(t_s, dtype=np.float64)
+        if len(self.u_y_m_s) != len(self.t_s):
+            return np.full(q.shape, np.nan)
+        side, _ = replace(self, u_x_m_s=self.u_y_m_s).at(q)
+        return side
 
 
 def truth_from_mocap(
@@ -163,14 +176,14 @@ def truth_from_mocap(
     timed = all("seq" in f and "frame_rate_hz" in f for f in ordered)
     simulated = np.array([f["seq"] / f["frame_rate_hz"] for f in ordered]) if timed else stamps
     shown = stamps if arrivals_s is None else host_times(simulated, np.asarray(arrivals_s, dtype=np.float64)[order])
-    u_x, yaw = np.full(len(stamps), np.nan), np.full(len(stamps), np.nan)
+    u_x, u_y, yaw = (np.full(len(stamps), np.nan) for _ in range(3))
     cuts = np.flatnonzero(np.diff(simulated) > max_gap_s) + 1
     for start, stop in zip(np.r_[0, cuts], np.r_[cuts, len(stamps)], strict=True):
         if stop - start < 3:
             continue  # no central difference
         targets = compute_targets(simulated[start:stop] - simulated[start], positions[start:stop]).targets
-        u_x[start:stop], yaw[start:stop] = targets[:, U_X], targets[:, YAW]
-    return Truth(shown, u_x, yaw, max_gap_s, shown - stamps if arrivals_s is not None else np.zeros(0))
+        u_x[start:stop], u_y[start:stop], yaw[start:stop] = targets[:, U_X], targets[:, U_Y], targets[:, YAW]
+    return Truth(shown, u_x, yaw, max_gap_s, shown - stamps if arrivals_s is not None else np.zeros(0), u_y)
 
 
 # --- the daemon's estimates ---------------------------------------------------------------------------------
@@ -241,6 +254,9 @@ class WindowScore:
     yaw_true_rad_s: float = np.nan
     yaw_estimate_rad_s: float = np.nan
     yaw_true_rms_rad_s: float = np.nan
+    u_y_true_m_s: float = np.nan
+    """Mean side velocity, true and estimated (reported, no target: what heading hold's line term reads)."""
+    u_y_estimate_m_s: float = np.nan
 
     @property
     def coverage(self) -> float:
@@ -269,6 +285,9 @@ def compare(
     ok = np.isfinite(true_u) & np.isfinite(true_yaw)
     if ok.sum() < MIN_COVERAGE * expected:
         return WindowScore("no truth", expected, int(window.sum()), int(ok.sum()))
+    true_side = truth.side_at(estimates.t_s[window])[ok]
+    est_side = estimates.lin_vel_m_s[window, 1][ok]
+    side_known = np.isfinite(true_side)
     true_u, true_yaw, est_u, est_yaw = true_u[ok], true_yaw[ok], est_u[ok], est_yaw[ok]
     return WindowScore(
         None,
@@ -285,6 +304,8 @@ def compare(
         yaw_true_rad_s=float(np.mean(true_yaw)),
         yaw_estimate_rad_s=float(np.mean(est_yaw)),
         yaw_true_rms_rad_s=float(np.sqrt(np.mean(true_yaw**2))),
+        u_y_true_m_s=float(np.mean(true_side[side_known])) if side_known.any() else np.nan,
+        u_y_estimate_m_s=float(np.mean(est_side[side_known])) if side_known.any() else np.nan,
     )
 
 
