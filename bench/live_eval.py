@@ -15,7 +15,8 @@ Each segment is scored on its steady part, from its settling margin to its end, 
 * the estimate's least-squares gain on the truth, Σ est·truth / Σ truth², through the origin (the segment's mean
   is kept): the question is whether the estimate reads the size of the motion, the level a PID acts on; with
   the mean removed only the wobble about a steady turn would be left, mostly noise. Where the truth's RMS is
-  below the error target the gain compares noise with noise and is reported as n/a.
+  below the error target the gain compares noise with noise and is reported as n/a;
+* the side speed u_y, true and estimated means, reported without a target (heading hold's line term reads it).
 
 Targets in every segment: u_x ≤ 20 mm/s, yaw ≤ 0.03 rad/s, gains 0.95-1.05. A cell is the mean over the seeds
 and its spread is their min-max; a target is met or missed on the mean. A segment with too few estimates, or
