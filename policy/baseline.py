@@ -42,11 +42,15 @@ from goatd.base.contract import (
     ANGULAR_VELOCITY_SLICE,
     FRAME_POINT_SLICE,
     GRAVITY_SLICE,
+    IMU_GRAVITY_SLICE,
+    IMU_LINEAR_ACCEL_SLICE,
+    IMU_RATE_SLICE,
     LINEAR_VELOCITY_SLICE,
     N_INPUTS,
     N_OUTPUTS,
     RATE_HZ,
     UNTRUSTED_INPUTS,
+    WHEEL_VELOCITY_SLICE,
 )
 from goatd.base.errors import GoatdError
 from policy.data.build import RunData
@@ -54,10 +58,6 @@ from policy.inputs import GRAVITY_M_S2
 
 FloatArray = npt.NDArray[np.float64]
 
-IMU_GRAVITY: Final = slice(0, 3)
-IMU_LINEAR_ACCEL: Final = slice(3, 6)
-IMU_RATE: Final = slice(6, 9)
-WHEEL_VELOCITY: Final = slice(15, 19)
 TENDON_LENGTH: Final = slice(UNTRUSTED_INPUTS[0], UNTRUSTED_INPUTS[-1] + 1)
 
 SHAPE_DEGREE: Final = 2
@@ -192,11 +192,11 @@ def calibrate(train_runs: Sequence[RunData], *, degree: int = SHAPE_DEGREE) -> B
     turning = np.linalg.norm(y[:, ANGULAR_VELOCITY_SLICE], axis=1) > MIN_TURN_RAD_S
     rotation = fit_rotation(
         [
-            (_unit_rows(x[:, IMU_GRAVITY]), _unit_rows(y[:, GRAVITY_SLICE])),
-            (_unit_rows(x[turning, IMU_RATE]), _unit_rows(y[turning][:, ANGULAR_VELOCITY_SLICE])),
+            (_unit_rows(x[:, IMU_GRAVITY_SLICE]), _unit_rows(y[:, GRAVITY_SLICE])),
+            (_unit_rows(x[turning, IMU_RATE_SLICE]), _unit_rows(y[turning][:, ANGULAR_VELOCITY_SLICE])),
         ]
     )
-    rim = x[:, WHEEL_VELOCITY].mean(axis=1)
+    rim = x[:, WHEEL_VELOCITY_SLICE].mean(axis=1)
     energy = float(rim @ rim)
     # Without driving in the split there is nothing to fit: the rim speed is then taken at face value.
     gain = float(rim @ y[:, LINEAR_VELOCITY_SLICE.start]) / energy if energy > 1e-6 else 1.0
@@ -204,7 +204,7 @@ def calibrate(train_runs: Sequence[RunData], *, degree: int = SHAPE_DEGREE) -> B
 
     def rate_error(alpha: float) -> float:
         errors = [
-            (causal_ema(r.inputs[:, IMU_RATE], alpha) @ rotation.T)[r.mask]
+            (causal_ema(r.inputs[:, IMU_RATE_SLICE], alpha) @ rotation.T)[r.mask]
             - r.targets[r.mask][:, ANGULAR_VELOCITY_SLICE]
             for r in train_runs
         ]
@@ -212,7 +212,7 @@ def calibrate(train_runs: Sequence[RunData], *, degree: int = SHAPE_DEGREE) -> B
 
     def speed_error(alpha: float) -> float:
         errors = [
-            gain * causal_ema(r.inputs[:, WHEEL_VELOCITY].mean(axis=1), alpha)[r.mask]
+            gain * causal_ema(r.inputs[:, WHEEL_VELOCITY_SLICE].mean(axis=1), alpha)[r.mask]
             - r.targets[r.mask][:, LINEAR_VELOCITY_SLICE.start]
             for r in train_runs
         ]
@@ -289,8 +289,8 @@ class GravityFilter:
     def measurement(self, x: FloatArray) -> FloatArray | None:
         """The gravity direction this sample measures, or None where it cannot be trusted."""
         if self.source == "mti":
-            return _unit(np.asarray(x[IMU_GRAVITY], dtype=np.float64))
-        specific_force = x[IMU_LINEAR_ACCEL] - GRAVITY_M_S2 * x[IMU_GRAVITY]
+            return _unit(np.asarray(x[IMU_GRAVITY_SLICE], dtype=np.float64))
+        specific_force = x[IMU_LINEAR_ACCEL_SLICE] - GRAVITY_M_S2 * x[IMU_GRAVITY_SLICE]
         magnitude = float(np.linalg.norm(specific_force))
         if abs(magnitude - GRAVITY_M_S2) > self.gate_m_s2:
             return None
@@ -300,9 +300,11 @@ class GravityFilter:
         measured = self.measurement(x)
         if self.gravity is None:
             # Started from the first trusted measurement; before one arrives, the MTi's own orientation.
-            self.gravity = measured if measured is not None else _unit(np.asarray(x[IMU_GRAVITY], dtype=np.float64))
+            self.gravity = (
+                measured if measured is not None else _unit(np.asarray(x[IMU_GRAVITY_SLICE], dtype=np.float64))
+            )
             return self.gravity.copy()
-        predicted = rotate(self.gravity, -np.asarray(x[IMU_RATE], dtype=np.float64) * self.dt_s)
+        predicted = rotate(self.gravity, -np.asarray(x[IMU_RATE_SLICE], dtype=np.float64) * self.dt_s)
         if measured is not None:
             predicted = predicted + self.weight * (measured - predicted)
         self.gravity = _unit(predicted)
@@ -335,8 +337,8 @@ class ClassicalBaseline:
         c = self.calibration
         y = np.zeros(N_OUTPUTS)
         y[FRAME_POINT_SLICE] = c.shape(v[TENDON_LENGTH])
-        y[LINEAR_VELOCITY_SLICE.start] = c.forward_gain * float(self.speed(v[WHEEL_VELOCITY].mean()))
-        y[ANGULAR_VELOCITY_SLICE] = c.rotation @ self.rate(v[IMU_RATE])
+        y[LINEAR_VELOCITY_SLICE.start] = c.forward_gain * float(self.speed(v[WHEEL_VELOCITY_SLICE].mean()))
+        y[ANGULAR_VELOCITY_SLICE] = c.rotation @ self.rate(v[IMU_RATE_SLICE])
         y[GRAVITY_SLICE] = c.rotation @ self.filter.step(v)
         return y
 

@@ -594,7 +594,13 @@ def test_heading_settings_problems() -> None:
 
 
 def hold(
-    *, gain: float = 2.0, max_error: float = 0.3, max_correction: float = 0.25, threshold: float = 0.02
+    *,
+    gain: float = 2.0,
+    max_error: float = 0.3,
+    max_correction: float = 0.25,
+    threshold: float = 0.02,
+    line_gain: float = 0.0,
+    max_cross_track: float = 1.0,
 ) -> HeadingHold:
     return HeadingHold(
         gain_per_s=gain,
@@ -602,6 +608,8 @@ def hold(
         max_correction_rad_s=max_correction,
         yaw_threshold_rad_s=threshold,
         max_dt_s=5 * T,
+        line_gain_rad_m=line_gain,
+        max_cross_track_m=max_cross_track,
     )
 
 
@@ -717,15 +725,7 @@ def test_heading_hold_refuses_what_it_cannot_act_on() -> None:
 
 
 def test_the_line_term_counts_the_offset_from_the_speed_and_heading_and_steers_against_it() -> None:
-    h = HeadingHold(
-        gain_per_s=1.0,
-        max_error_rad=0.5,
-        max_correction_rad_s=0.3,
-        yaw_threshold_rad_s=0.02,
-        max_dt_s=5 * T,
-        line_gain_rad_m=2.0,
-        max_cross_track_m=0.2,
-    )
+    h = hold(gain=1.0, max_error=0.5, max_correction=0.3, line_gain=2.0, max_cross_track=0.2)
     h.update(0.4, 0.0, 0.0, T, est_lin_m_s=0.4)
     turned = h.update(0.4, 0.0, 0.1 / T, T, est_lin_m_s=0.4)  # 0.1 rad to the left in one tick
     assert turned.cross_track_m == pytest.approx(0.4 * math.sin(0.1) * T)
@@ -747,15 +747,7 @@ def test_a_steady_unread_turn_leaves_the_line_with_the_heading_alone_and_not_wit
     """A unicycle at 0.4 m/s whose yaw rate is heading hold's correction plus a steady 0.05 rad/s turn that nothing
     else answers (the yaw loop taken as perfect, the estimate as true): the heading alone settles at the angle that
     cancels the turn and drifts off sideways; with the line term the offset settles near 0.05 / (k_h k_y)."""
-    h = HeadingHold(
-        gain_per_s=1.0,
-        max_error_rad=0.5,
-        max_correction_rad_s=0.3,
-        yaw_threshold_rad_s=0.02,
-        max_dt_s=5 * T,
-        line_gain_rad_m=line_gain,
-        max_cross_track_m=1.0,
-    )
+    h = hold(gain=1.0, max_error=0.5, max_correction=0.3, line_gain=line_gain)
     heading_rad = y_m = 0.0
     yaw_rad_s = 0.0
     offsets = []
@@ -776,15 +768,7 @@ def test_a_crab_the_estimator_reads_is_steered_against_by_the_line_term(line_gai
     """The rover slides sideways at 0.05 m/s while pointing ahead (a weak front wheel), and the estimate reads it:
     the heading alone is held and the robot slides 2 m off in 40 s; the line term turns it into the slide by the
     crab angle, atan(0.05 / 0.4), and the offset settles where that angle is k_y times it."""
-    h = HeadingHold(
-        gain_per_s=1.0,
-        max_error_rad=0.5,
-        max_correction_rad_s=0.3,
-        yaw_threshold_rad_s=0.02,
-        max_dt_s=5 * T,
-        line_gain_rad_m=line_gain,
-        max_cross_track_m=1.0,
-    )
+    h = hold(gain=1.0, max_error=0.5, max_correction=0.3, line_gain=line_gain)
     heading_rad = y_m = yaw_rad_s = 0.0
     offsets = []
     for _ in range(int(40.0 / T)):

@@ -10,9 +10,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from goatd.base.contract import ANGULAR_VELOCITY_SLICE, GRAVITY_SLICE, N_INPUTS, N_OUTPUTS
+from goatd.base.contract import (
+    ANGULAR_VELOCITY_SLICE,
+    GRAVITY_SLICE,
+    N_INPUTS,
+    N_OUTPUTS,
+)
+from goatd.base.contract import IMU_GRAVITY_SLICE as IMU_GRAVITY
+from goatd.base.contract import IMU_RATE_SLICE as IMU_RATE
 from goatd.control.settings import ControlSettings
-from goatd.daemon.estimate import IMU_GRAVITY, IMU_RATE, EstimatePath, GyroCorrection, vertical_rate_rad_s
+from goatd.daemon.estimate import EstimatePath, GyroCorrection, vertical_rate_rad_s
 
 PERIOD_S = 0.05
 TAU_S = 1.0

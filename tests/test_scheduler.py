@@ -535,7 +535,7 @@ def _drifting_rig(control: str = "heading_hold: true, command_timeout_s: 10.0") 
     # the line term off, so that the correction is the heading's alone (tests/test_control.py tests the line).
     rig = _rig(f"control: {{{control}, gyro_correction_s: 0.0, heading_line_gain_rad_m: 0.0}}\n")
     estimator = DriftingEstimator(rig.sim.sleep)
-    rig.estimator = rig.controller.estimator = rig.controller.estimate.estimator = estimator
+    rig.estimator = rig.controller.estimate.estimator = estimator
     return rig, estimator
 
 

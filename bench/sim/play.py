@@ -173,7 +173,6 @@ class EstimatorDriver(ClosedLoopDriver):
         estimator: Estimator,
     ) -> None:
         super().__init__(robot, control, speed_limit_m_s, rng)
-        self.estimator = estimator
         self.path = EstimatePath(estimator, control)
         self._estimate = (math.nan, math.nan)
         self._width_m = control.fallback_width_m

@@ -82,6 +82,12 @@ N_OUTPUTS: Final = len(OUTPUTS)
 UNTRUSTED_INPUTS: Final[tuple[int, ...]] = (19, 20)
 """The tendon lengths: passed through the belief encoder's gate as well as into the recurrent core."""
 
+IMU_GRAVITY_SLICE: Final = slice(0, 3)
+IMU_LINEAR_ACCEL_SLICE: Final = slice(3, 6)
+IMU_RATE_SLICE: Final = slice(6, 9)
+WHEEL_VELOCITY_SLICE: Final = slice(15, 19)
+"""The input groups by index, as INPUTS lists them."""
+
 FRAME_POINT_SLICE: Final = slice(0, 36)
 LINEAR_VELOCITY_SLICE: Final = slice(36, 39)
 ANGULAR_VELOCITY_SLICE: Final = slice(39, 42)

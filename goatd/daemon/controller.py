@@ -88,7 +88,6 @@ class Controller:
         control = cfg.control
         self.cfg = cfg
         self.control = control
-        self.estimator = estimator
         self.estimate = EstimatePath(estimator, control)
         self.pid = VelocityPid.from_settings(control)
         self.mixer = WheelMixer.from_settings(control, rim_speed_limit_m_s(control, cfg.motors.wheels))

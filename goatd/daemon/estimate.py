@@ -38,6 +38,8 @@ import numpy.typing as npt
 from goatd.base.contract import (
     ANGULAR_VELOCITY_SLICE,
     GRAVITY_SLICE,
+    IMU_GRAVITY_SLICE,
+    IMU_RATE_SLICE,
     LINEAR_VELOCITY_SLICE,
     WIDTH_LEFT_POINTS,
     WIDTH_RIGHT_POINTS,
@@ -47,11 +49,6 @@ from goatd.control.pid import estimated_velocities
 from goatd.control.settings import ControlSettings
 
 FloatArray = npt.NDArray[np.float64]
-
-IMU_GRAVITY = slice(0, 3)
-"""Inputs 0-2: gravity's unit vector in the sensor frame (goatd.base.contract.INPUTS)."""
-IMU_RATE = slice(6, 9)
-"""Inputs 6-8: the gyro's rate of turn, rad/s, sensor frame."""
 
 
 class Estimator(Protocol):
@@ -90,8 +87,8 @@ class GyroCorrection:
 
     ``time_constant_s`` τ of each of the two low-pass stages (0 turns it off: :meth:`apply` returns the estimate
     as it is); ``limit_rad_s`` bounds the correction, so a gyro gone wrong (a bias step, a saturated axis) can move
-    the estimate by no more than that. A step with a non-finite gyro or gravity keeps the correction as it is and
-    still applies it.
+    the estimate by no more than that. A step with a non-finite gyro keeps the correction as it is and still
+    applies it; an estimate without a usable gravity direction is passed on as it is.
     """
 
     def __init__(self, time_constant_s: float, period_s: float, limit_rad_s: float) -> None:
@@ -109,18 +106,20 @@ class GyroCorrection:
         """``outputs`` (the network's 45) with the correction updated from this step's inputs ``x`` and added."""
         if not self.enabled:
             return outputs
-        gravity = outputs[GRAVITY_SLICE]
-        measured = vertical_rate_rad_s(x[IMU_GRAVITY], x[IMU_RATE])
-        estimated = vertical_rate_rad_s(gravity, outputs[ANGULAR_VELOCITY_SLICE])
+        norm = float(np.linalg.norm(outputs[GRAVITY_SLICE]))
+        if not math.isfinite(norm) or norm <= 0.0:
+            return outputs
+        up = -outputs[GRAVITY_SLICE] / norm
+        measured = vertical_rate_rad_s(x[IMU_GRAVITY_SLICE], x[IMU_RATE_SLICE])
+        estimated = float(np.dot(up, outputs[ANGULAR_VELOCITY_SLICE]))
         if math.isfinite(measured) and math.isfinite(estimated):
             limit, a = self._limit, self._alpha
             self._first = min(limit, max(-limit, self._first + a * (measured - estimated - self._first)))
             self.value_rad_s = min(limit, max(-limit, self.value_rad_s + a * (self._first - self.value_rad_s)))
-        norm = float(np.linalg.norm(gravity))
-        if self.value_rad_s == 0.0 or not math.isfinite(norm) or norm <= 0.0:
+        if self.value_rad_s == 0.0:
             return outputs
         corrected = outputs.copy()
-        corrected[ANGULAR_VELOCITY_SLICE] -= self.value_rad_s * gravity / norm
+        corrected[ANGULAR_VELOCITY_SLICE] += self.value_rad_s * up
         return corrected
 
 
