@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Self
 
+from drivers.errors import DriverError
+
 # --- motor bus ----------------------------------------------------------------------------------------------
 
 
@@ -172,6 +174,8 @@ class ImuStats:
     """Samples missing according to the packet counter."""
     rate_hz: float
     """Measured sample rate over the recent past."""
+    reopens: int = 0
+    """Times the driver reopened its device after losing it."""
 
 
 class Imu(ABC):
@@ -184,6 +188,17 @@ class Imu(ABC):
     @abstractmethod
     def latest(self) -> ImuSample | None:
         """The newest sample, or None before the first one. Never blocks."""
+
+    @property
+    def lost_since_s(self) -> float | None:
+        """When the device was lost (monotonic s: its port vanished) while the driver tries to reopen it; None
+        while it streams, or for a driver that cannot lose its device."""
+        return None
+
+    @property
+    def error(self) -> DriverError | None:
+        """Why the device is lost or stopped streaming; None while healthy."""
+        return None
 
     def age_s(self, now_s: float | None = None) -> float:
         """Seconds since the newest sample arrived (inf before the first)."""

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bench.sim.rig import Daemon, Operator, daemon, simulator
 from drivers.dynamixel.control_table import REGISTERS, VELOCITY_UNIT_RAD_S
@@ -170,6 +172,49 @@ def test_malformed_and_out_of_range_commands_are_rejected_and_counted() -> None:
     t.controller.on_velocity(b'{"lin": 9, "yaw": -9}', t.now_s)
     assert (t.controller.cmd_lin_m_s, t.controller.cmd_yaw_rad_s) == (0.4, -1.0)
     assert t.controller.commands.clamped == 1
+
+
+HOSTILE_PAYLOADS = (
+    b'{"lin": ' + b"9" * 400 + b', "yaw": 0}',  # past a float: OverflowError
+    b'{"lin": ' + b"9" * 5000 + b', "yaw": 0}',  # past sys.get_int_max_str_digits: ValueError
+    b'{"lin": -' + b"9" * 400 + b', "yaw": 0}',
+    b"[" * 1000 + b"]" * 1000,  # RecursionError inside json
+    b'{"lin": ' + b"[" * 3000 + b"]" * 3000 + b', "yaw": 0}',
+    b'{"lin": 1e999, "yaw": 0}',
+    b'{"lin": 0, "yaw": 0, "lin": 0.3}',  # a duplicate key is not refused by JSON; the last one wins
+    b"",
+)
+
+
+def test_payloads_that_raise_inside_json_or_float_are_rejected_and_counted_like_any_other() -> None:
+    t = _ticker()
+    for payload in HOSTILE_PAYLOADS[:-2]:
+        t.controller.on_velocity(payload, t.now_s)
+    assert t.controller.commands.received["cmd/vel"] == len(HOSTILE_PAYLOADS) - 2
+    assert t.controller.commands.rejected["cmd/vel"] == len(HOSTILE_PAYLOADS) - 2
+    assert t.controller.last_cmd_s is None
+    t.controller.on_morph(b'{"tendon": [' + b"9" * 400 + b", 1]}")
+    t.controller.on_morph(b'{"shape": ' + b"[" * 2000 + b"]" * 2000 + b"}")
+    t.controller.on_reboot(b'{"motor": ' + b"9" * 400 + b"}")
+    assert t.controller.commands.rejected == {"cmd/vel": 6, "cmd/morph": 2, "cmd/reboot": 1}
+    last = t.controller.commands.last_rejection
+    assert last is not None and len(last) < 300  # the log line and diag stay short
+    assert t.tick().state["faults"] == []
+
+
+@settings(max_examples=300, deadline=None)
+@given(payload=st.one_of(st.binary(max_size=64), st.sampled_from(HOSTILE_PAYLOADS)))
+def test_no_payload_on_any_key_escapes_as_an_exception_and_each_is_either_acted_on_or_rejected(
+    payload: bytes,
+) -> None:
+    c = Controller(config.loads("robot: {id: t}\n"), FakeEstimator(), initial_tendon_m=(1.0, 1.0))
+    c.on_velocity(payload, 0.0)
+    c.on_morph(payload)
+    c.on_reboot(payload)
+    assert c.commands.received == {"cmd/vel": 1, "cmd/morph": 1, "cmd/reboot": 1}
+    assert c.commands.rejected["cmd/vel"] + int(c.last_cmd_s is not None) == 1
+    assert c.commands.rejected["cmd/reboot"] + len(c.reboot_requests) == 1
+    assert c.commands.rejected["cmd/morph"] <= 1
 
 
 def test_a_morph_moves_the_winch_goals_at_the_rate_limit() -> None:
@@ -514,3 +559,35 @@ def test_sigterm_stops_within_a_second_and_systemd_heard_everything(rig: Daemon,
             assert link.read(motor_id, REGISTERS["torque_enable"]) == 0, wheel
     finally:
         link.close()
+
+
+@pytest.mark.timeout(150)
+def test_a_killed_simulator_is_a_lost_device_and_past_device_lost_exit_s_the_daemon_exits_1_with_the_reason(
+    tmp_path: Path,
+) -> None:
+    listener = Notify(tmp_path / "notify.sock")
+    env = {"NOTIFY_SOCKET": listener.path, "WATCHDOG_USEC": "400000"}
+    try:
+        with (
+            simulator(tmp_path, "lost") as sim,
+            daemon(tmp_path, sim, "daemon: {device_lost_exit_s: 2.0}\n", env=env) as run,
+        ):
+            run.wait_for("state", lambda s: s["seq"] > 10, STATE_TIMEOUT_S)
+            sim.stop()  # both ptys vanish, as when the USB hub is pulled
+            lost = run.messages.wait_for(
+                "state", lambda s: "motors.lost" in s["faults"] or "imu.lost" in s["faults"], REACT_TIMEOUT_S
+            )
+            assert lost["wheels"]["left"] == 0.0 or "imu.lost" in lost["faults"]
+            code = run.process.wait(timeout=30)
+            stderr = run.stderr()
+        time.sleep(0.2)  # the notify drainer's last read
+        assert code == 1, stderr  # not 2: the unit's Restart=on-failure restarts it
+        assert "has been gone for" in stderr and "device_lost_exit_s" in stderr
+        assert "Traceback" not in stderr and stderr.count("\n") < 60, stderr  # a line per event, not a flood
+        messages = listener.messages()
+        assert "STOPPING=1" in "\n".join(messages)
+        assert not any(
+            "WATCHDOG=1" in m for m in messages[messages.index(next(m for m in messages if "STOPPING=1" in m)) :]
+        )
+    finally:
+        listener.close()

@@ -7,6 +7,7 @@ import math
 import time
 from collections.abc import Iterator, Mapping
 from functools import partial
+from pathlib import Path
 
 import pytest
 
@@ -646,3 +647,79 @@ def test_fast_reply_parser_locates_the_first_missing_or_damaged_segment() -> Non
 
     _, defect = parse(list(full[:30]))
     assert defect is not None and (defect.index, defect.missing) == (1, True)
+
+
+def test_a_vanished_adapter_raises_port_error_and_the_bus_reopens_once_it_is_back(tmp_path: Path) -> None:
+    # What the daemon's scheduler does with a lost bus (close, then open again with back-off), on the real driver:
+    # the link stands for /dev/serial/by-id/..., re-pointed when the re-plugged adapter gets a new tty.
+    link = tmp_path / "u2d2"
+    with FakeXM430Bus() as first:
+        link.symlink_to(first.path)
+        bus = DynamixelBus(settings_for(first, port=str(link)))
+        bus.open()
+        bus.write_wheels((0.2, 0.2, 0.2, 0.2))
+        bus.read()
+        first.stop()  # the adapter is pulled
+        with pytest.raises(PortError):
+            bus.read()
+        bus.close()  # never raises, whatever is left of the port
+        with pytest.raises(PortError):
+            bus.open()  # nothing at the path yet
+    with FakeXM430Bus() as second:
+        link.unlink()
+        link.symlink_to(second.path)
+        bus.open()  # the whole bring-up again: every motor found and configured
+        try:
+            sample = bus.read()
+            assert all(w.velocity_m_s == 0.0 for w in sample.wheels)  # bring-up zeroed the goals
+            bus.write_wheels((0.1, 0.1, 0.1, 0.1))
+            assert bus.read() is not None
+        finally:
+            bus.close()
+
+
+# --- byte stuffing ------------------------------------------------------------------------------------------
+
+STUFFED_GOAL = -131073
+"""A winch goal position whose four bytes are FF FF FD FF: the pattern the e-Manual says a sender must stuff."""
+
+
+def test_the_sdk_still_sends_unstuffed_packets_so_the_port_must_stuff_them() -> None:
+    # If an SDK upgrade fixes txPacket, this fails: remove the port's stuffing then, or every packet holding the
+    # pattern is stuffed twice.
+    sent: list[bytes] = []
+
+    class Recorder:
+        is_using = False
+
+        def clearPort(self) -> None: ...
+
+        def writePort(self, packet: list[int]) -> int:
+            sent.append(bytes(packet))
+            return len(packet)
+
+    from dynamixel_sdk import PacketHandler
+
+    PacketHandler(2.0).writeTxOnly(Recorder(), 21, REGISTERS["goal_position"].address, 4,
+                                   list(encode_register(REGISTERS["goal_position"], STUFFED_GOAL)))  # fmt: skip
+    (packet,) = sent
+    assert b"\xff\xff\xfd\xff" in packet[7:] and b"\xff\xff\xfd\xfd" not in packet[7:]
+
+
+def test_a_value_holding_ff_ff_fd_reaches_the_emulated_motor_intact(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
+    link = MotorLink(fake.path, 1_000_000, latency_timer_s=0.016, reply_margin_s=0.02)
+    bus.close()
+    link.open()
+    try:
+        link.write(21, REGISTERS["goal_position"], STUFFED_GOAL)  # a single Write, acknowledged
+        assert fake.register(21, "goal_position") == STUFFED_GOAL
+        assert link.read(21, REGISTERS["goal_position"]) == STUFFED_GOAL
+        writer = link.sync_writer(REGISTERS["goal_position"], WINCH_IDS)
+        writer.write([STUFFED_GOAL, STUFFED_GOAL - 1])  # Sync Write: the pattern straddles nothing else
+        deadline = time.monotonic() + 2.0
+        while fake.register(22, "goal_position") != STUFFED_GOAL - 1 and time.monotonic() < deadline:
+            time.sleep(0.005)  # a Sync Write has no reply to wait for
+        assert fake.register(22, "goal_position") == STUFFED_GOAL - 1
+        assert fake.register(21, "goal_position") == STUFFED_GOAL
+    finally:
+        link.close()

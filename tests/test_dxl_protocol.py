@@ -245,3 +245,26 @@ def _valid_packet_across(stream: bytes, boundary: int) -> bool:
                 continue
             return True
     return False
+
+
+def _unstuffed_instruction(packet_id: int, instruction: int, params: bytes) -> bytes:
+    """An instruction packet as dynamixel-sdk 4.1 builds it: LEN and CRC over the bytes as they are, no stuffing."""
+    body = bytes((instruction,)) + params
+    length = len(body) + 2
+    head = protocol.HEADER + bytes((packet_id, length & 0xFF, length >> 8))
+    return head + body + protocol.crc16(body, protocol.crc16(head)).to_bytes(2, "little")
+
+
+@settings(max_examples=300, deadline=None)
+@given(params=st.binary(max_size=40) | st.sampled_from([b"\x74\x00\xff\xff\xfd\xff", b"\xff\xff\xfd\xfd\xff\xff\xfd"]))
+def test_stuffing_what_the_sdk_sends_decodes_to_the_same_instruction(params: bytes) -> None:
+    frame = _unstuffed_instruction(21, 0x03, params)
+    sent = protocol.stuff_instruction(frame)
+    assert sent == protocol.build_instruction(21, 0x03, params)
+    assert protocol.decode_packet(sent).params == params
+    assert (sent == frame) == (b"\xff\xff\xfd" not in bytes((0x03,)) + params)
+
+
+def test_stuffing_leaves_what_is_not_a_whole_instruction_packet_alone() -> None:
+    for frame in (b"", b"\xff\xff\xfd", b"\x00" * 12, _unstuffed_instruction(1, 3, b"\xff\xff\xfd\x00")[:-1]):
+        assert protocol.stuff_instruction(frame) == frame

@@ -27,7 +27,13 @@ from dynamixel_sdk import (
 )
 
 from drivers.dynamixel import protocol
-from drivers.dynamixel.control_table import PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE, REGISTERS, OperatingMode
+from drivers.dynamixel.control_table import (
+    PRESENT_BLOCK_ADDRESS,
+    PRESENT_BLOCK_SIZE,
+    REGISTERS,
+    Instruction,
+    OperatingMode,
+)
 from drivers.fake.motor_plant import FirstOrderPlant, MotorCommand, MotorPresent
 from drivers.fake.xm430 import FakeXM430Bus
 
@@ -450,3 +456,28 @@ def test_goatd_fake_motors_command() -> None:
         if process.poll() is None:
             process.kill()
             process.wait(timeout=5.0)
+
+
+def test_an_unstuffed_ff_ff_fd_inside_a_packet_is_one_byte_short_as_the_e_manual_reception_order_implies(
+    sdk: Sdk, bus: FakeXM430Bus
+) -> None:
+    # What dynamixel-sdk 4.1 alone sends for Goal Position -131073 (FF FF FD FF): LEN and CRC over the unstuffed
+    # bytes. The e-Manual's reception: header search (skipping FF FF FD FD), LEN bytes, the CRC over them (it
+    # matches), then the byte stuffing removed. Whether the firmware removes a byte after FF FF FD that is not FD
+    # is UNVERIFIED; the emulator does (the stricter reading), so the Write is one byte short: Data Length Error.
+    value = (-131073).to_bytes(4, "little", signed=True)
+    assert value == b"\xff\xff\xfd\xff"
+    body = bytes((Instruction.WRITE,)) + addr("goal_position").to_bytes(2, "little") + value
+    head = protocol.HEADER + bytes((21, len(body) + 2, 0))
+    unstuffed = head + body + protocol.crc16(body, protocol.crc16(head)).to_bytes(2, "little")
+    bus.set_register(21, "operating_mode", OperatingMode.EXTENDED_POSITION)  # goals past one turn are legal
+    before = bus.register(21, "goal_position")
+    (reply,) = raw_exchange(sdk.port, unstuffed)
+    assert (reply.packet_id, reply.error) == (21, 5)  # Data Length Error
+    assert bus.register(21, "goal_position") == before
+    # Stuffed as the e-Manual's transmission order says (what goatd's port sends), the same Write lands.
+    stuffed = protocol.stuff_instruction(unstuffed)
+    assert stuffed == protocol.build_instruction(21, Instruction.WRITE, body[1:])
+    (reply,) = raw_exchange(sdk.port, stuffed)
+    assert (reply.packet_id, reply.error) == (21, 0)
+    assert bus.register(21, "goal_position") == -131073

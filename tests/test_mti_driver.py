@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -117,6 +118,46 @@ def test_disconnect_is_flagged_without_hanging(fake: FakeMti) -> None:
     assert imu.latest() is not None  # the last sample stays readable; age_s() grows
     started = time.monotonic()
     imu.close()
+    imu.close()
+    assert time.monotonic() - started < 1.5
+
+
+def test_a_replugged_device_is_reopened_and_configured_again_at_the_same_path(tmp_path: Path) -> None:
+    # The link stands for /dev/serial/by-id/...: udev points it at whatever tty the re-plugged adapter gets.
+    link = tmp_path / "imu"
+    with FakeMti(baudrate=BAUD, rate_hz=50.0, seed=3) as first:
+        link.symlink_to(first.path)
+        imu = XsensMti(ImuSettings(port=str(link), baudrate=BAUD, rate_hz=RATE_HZ, ack_timeout_s=0.5))
+        imu.start()
+        try:
+            assert wait_until(lambda: imu.stats().frames > 5)
+            first.disconnect()
+            assert wait_until(lambda: imu.lost_since_s is not None)
+            assert isinstance(imu.error, PortError) and not imu.connected
+            time.sleep(0.5)  # unplugged for a while: the reopen attempts find nothing
+            assert imu.lost_since_s is not None
+            with FakeMti(baudrate=BAUD, rate_hz=50.0, seed=4) as second:
+                link.unlink()
+                link.symlink_to(second.path)
+                assert wait_until(lambda: imu.lost_since_s is None, timeout_s=5.0)
+                frames = imu.stats().frames
+                assert wait_until(lambda: imu.stats().frames > frames + 20)
+                assert imu.connected and imu.error is None and imu.stats().reopens == 1
+                # Configured again, not just read: the new device streams at the driver's rate.
+                assert second.output_configuration == mtdata2.standard_output_configuration(RATE_HZ)
+        finally:
+            started = time.monotonic()
+            imu.close()
+            assert time.monotonic() - started < 1.5
+
+
+def test_close_while_reopening_returns_promptly(fake: FakeMti) -> None:
+    imu = XsensMti(ImuSettings(port=fake.path, baudrate=BAUD, rate_hz=RATE_HZ))
+    imu.start()
+    assert wait_until(lambda: imu.stats().frames > 5)
+    fake.disconnect()
+    assert wait_until(lambda: imu.lost_since_s is not None)
+    started = time.monotonic()
     imu.close()
     assert time.monotonic() - started < 1.5
 

@@ -31,7 +31,7 @@ import pytest
 from drivers.errors import MotorNoReply, PortError
 from drivers.fake.memory import MemoryImu, MemoryMotorBus
 from goatd.base.contract import ANGULAR_VELOCITY_SLICE, LINEAR_VELOCITY_SLICE
-from goatd.daemon import config
+from goatd.daemon import DaemonError, config
 from goatd.daemon.clock import SystemClock
 from goatd.daemon.controller import Controller
 from goatd.daemon.scheduler import HEALTH_INTERVAL_S, TickLoop, Watchdog, motor_names
@@ -373,7 +373,9 @@ def test_a_read_past_the_timeout_is_abandoned_and_the_next_tick_finds_the_bus_bu
     rig.run(10, at={4: lambda: rig.bus.slow_next("read", 0.08)})
     faults = rig.faults()
     assert faults[5] == ["motors.timeout"] and faults[6] == ["motors.busy"]
-    assert faults[:5] == [[]] * 5 and faults[7:] == [[]] * 3  # the read that came back late is dropped
+    assert faults[:5] == [[]] * 5 and faults[8:] == [[]] * 2  # the read that came back late is dropped
+    # No goals went out on ticks 5 and 6: tick 7 restarts the wheels from what they report.
+    assert faults[7] == ["motors.write_gap"] and rig.loop.stats.write_gaps == 1
     s = rig.loop.stats
     assert (s.read_timeouts, s.bus_busy, s.overruns) == (1, 1, 0)
     assert len(_wheels(rig)) == 8  # no goals queued behind the stuck read, nor on the busy tick
@@ -425,7 +427,9 @@ def test_a_failed_write_is_counted_and_the_winch_goal_written_again() -> None:
     assert rig.loop.stats.write_errors == 2
     assert len(_wheels(rig)) == 5  # tick 2's failed, every other tick's went out
     assert rig.loop.diag()["bus"]["last_error"] == "write: PortError: adapter unplugged"
-    assert rig.faults() == [[]] * 6  # a write error is a bus statistic, not a fault of the tick
+    # A write error is a bus statistic; the tick after it finds the goals 100 ms old (past 3/4 of the motors'
+    # 100 ms Bus Watchdog at 20 Hz) and restarts the wheels from what they report.
+    assert rig.faults() == [[], [], [], ["motors.write_gap"], [], []]
 
 
 # --- motors' hardware errors -------------------------------------------------------------------------------
@@ -491,6 +495,85 @@ def test_a_stale_imu_is_flagged_then_stops_the_wheels_until_it_streams_again() -
     assert left[10] < left[9] and left[14] < left[10]  # ramping down (written every tick), not held
     assert rig.loop.diag()["imu"]["counter_gaps"] == 45
     assert rig.states[19]["wheels"]["left"] > rig.states[15]["wheels"]["left"]
+
+
+# --- gaps and lost devices --------------------------------------------------------------------------------
+
+ACCEL_STEP_M_S = 1.0 * PERIOD_S
+"""control.max_accel_m_s2 (1 m/s^2) times a period: the most a wheel goal may move in one tick."""
+
+
+def test_after_a_stall_the_wheels_restart_from_what_the_motors_report_under_the_acceleration_limit() -> None:
+    rig = _rig("control: {command_timeout_s: 5.0}\n")
+
+    def stall() -> None:
+        rig.sim.oversleep_next(1.52)  # the process stopped 1.5 s (SIGSTOP, a swapping Pi)
+        rig.sim.drain()  # tick 30's goals went out
+        rig.bus.trip_bus_watchdog()  # then the motors' Bus Watchdog zeroed the wheels
+
+    rig.run(50, at={1: rig.command(0.3), 30: stall})
+    left = [w[0] for w in _wheels(rig)]
+    cruise = left[30]  # before the stall (the fake estimate reads 0 m/s: the PID asks for the rim speed limit)
+    assert cruise > 0.3 and left[29] == cruise
+    assert left[31] == pytest.approx(ACCEL_STEP_M_S)  # from the 0 the motors report, one period's step
+    assert all(b - a <= ACCEL_STEP_M_S + 1e-9 for a, b in itertools.pairwise(left[31:]))
+    assert left[-1] == pytest.approx(cruise)  # and back at speed by the ramp
+    faults = rig.faults()
+    assert faults[31] == ["motors.write_gap"] and faults[32:] == [[]] * 18 and faults[:31] == [[]] * 31
+    assert rig.states[31]["wheels"]["left"] == pytest.approx(left[31])  # the state says what was written
+    assert rig.loop.diag()["bus"]["write_gaps"] == 1
+
+
+def test_a_stall_the_motors_ran_through_resumes_from_their_speed_not_from_zero() -> None:
+    rig = _rig("control: {command_timeout_s: 5.0}\n")
+    rig.run(30, at={1: rig.command(0.3), 20: lambda: rig.sim.oversleep_next(0.2)})
+    left = [w[0] for w in _wheels(rig)]
+    assert rig.faults()[21] == ["motors.write_gap"]
+    assert left[21] == pytest.approx(left[20]) and left[20] > 0.3  # no watchdog trip: they ran on, so does the ramp
+
+
+def test_a_lost_bus_holds_the_wheels_is_reopened_with_back_off_and_restarts_them_from_rest() -> None:
+    rig = _rig("control: {command_timeout_s: 5.0}\n")
+    rig.run(70, at={1: rig.command(0.3), 19: rig.bus.unplug, 45: rig.bus.plug_in})
+    faults = rig.faults()
+    back = next(k for k in range(20, 70) if faults[k] != ["motors.lost"])
+    # Tick 19's write, then tick 20's read fail with PortError; reopen attempts until one after the re-plug works.
+    assert faults[20:back] == [["motors.lost"]] * (back - 20) and back > 46
+    opens = [c for c in rig.bus.calls if c.op == "open"][1:]  # bring-up's first
+    failed = [c.t_s for c in opens if c.error is not None]
+    assert len(failed) >= 4
+    waits = [b - a for a, b in itertools.pairwise(failed)]
+    assert all(b >= a for a, b in itertools.pairwise(waits)) and waits[-1] >= 0.4 - 1e-9  # 0.1, 0.2, 0.4, ...
+    assert opens[-1].error is None
+    assert faults[back] == ["motors.write_gap"] and faults[back + 1 :] == [[]] * (69 - back)
+    wheels = _wheels(rig)
+    left = [w[0] for w in wheels]
+    i = len(left) - (70 - back)  # the first goal after the bus came back
+    assert left[i] == pytest.approx(ACCEL_STEP_M_S)
+    assert len(wheels) == 19 + (70 - back)  # nothing written while it was gone
+    lost = rig.loop.diag()["bus"]["lost"]
+    assert lost["reopened"] == 1 and lost["lost_s"] is None
+
+
+def test_a_bus_gone_past_device_lost_exit_s_ends_the_loop_with_the_reason_and_the_watchdog_pings_stop() -> None:
+    rig = _rig("daemon: {device_lost_exit_s: 1.0}\n")
+    with pytest.raises(DaemonError, match=r"motor bus .* gone for 1\.\d s .*unplugged"):
+        rig.run(100, at={5: rig.bus.unplug})
+    # Tick 6 found it gone, ticks 7..26 ran without it, tick 27 gave up before publishing anything.
+    assert len(rig.states) == 27 and rig.faults()[6:] == [["motors.lost"]] * 21
+    assert rig.watchdog.calls[-1] == pytest.approx(_tick_s(26))
+
+
+def test_a_lost_imu_stops_the_wheels_and_past_device_lost_exit_s_ends_the_loop() -> None:
+    rig = _rig("control: {command_timeout_s: 5.0}\ndaemon: {device_lost_exit_s: 2.0}\n")
+    rig.run(30, at={1: rig.command(0.3), 10: rig.imu.unplug, 20: rig.imu.plug_in})
+    faults = rig.faults()
+    assert faults[11][0] == "imu.lost" and all(f[0] == "imu.lost" for f in faults[11:21])
+    assert "imu.stop" in faults[20] and faults[21:] == [[]] * 9
+    assert rig.loop.diag()["imu"]["reopens"] == 1 and rig.loop.diag()["imu"]["lost_s"] is None
+    rig.imu.unplug()
+    with pytest.raises(DaemonError, match=r"IMU .* gone for 2"):
+        rig.run(100)
 
 
 # --- heading hold through the loop ------------------------------------------------------------------------

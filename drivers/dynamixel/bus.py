@@ -604,13 +604,17 @@ class DynamixelBus(MotorBus):
                 self._best_effort("stop the wheels", partial(self._wheel_writer.write, [0] * len(self._wheels)))
             for motor_id in released:
                 self._best_effort(f"release motor {motor_id}", partial(self._torque, motor_id, on=False))
+        except PortError as exc:  # the port itself is gone: nothing else will get through it either
+            log.warning("could not stop the motors: %s", exc)
         finally:
             self._link.close()
 
     def _best_effort(self, what: str, action: Callable[[], object]) -> None:
+        """Run ``action``; a motor's failure is logged and the caller goes on (a PortError is raised: the rest would
+        fail the same way)."""
         try:
             action()
-        except (MotorError, PortError) as exc:
+        except MotorError as exc:
             log.warning("could not %s: %s", what, exc)
 
     def _require_open(self) -> None:

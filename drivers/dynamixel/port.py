@@ -14,7 +14,8 @@ Its deadlines also assume the FTDI default 16 ms latency timer and use the wall 
   margin for the host's scheduling jitter (``motors.reply_margin_s``);
 * a deadline the host slept through is not taken as silence: when this thread wakes up past it by more than the
   margin with nothing received (the process was not scheduled, and neither perhaps was the USB completion or
-  an in-process emulator), it listens for one more margin before the SDK may call the reply missing.
+  an in-process emulator), it listens for one more margin before the SDK may call the reply missing;
+* ``writePort`` stuffs what the SDK sends (it never does itself: drivers.dynamixel.protocol.stuff_instruction).
 
 Like the SDK it has no locking: one thread owns the port (see :mod:`drivers.dynamixel.bus`).
 """
@@ -32,6 +33,7 @@ from typing import TypeVar
 import serial
 from dynamixel_sdk import PortHandler
 
+from drivers.dynamixel.protocol import stuff_instruction
 from drivers.errors import PortError
 from drivers.wire import wire_time_s
 
@@ -117,8 +119,12 @@ class LowLatencyPortHandler(PortHandler):  # type: ignore[misc]  # the SDK is un
         self._guard(lambda ser: ser.reset_input_buffer())
 
     def writePort(self, packet: Sequence[int]) -> int:
-        self._last_tx_bytes = len(packet)
-        return self._guard(lambda ser: ser.write(bytes(packet)) or 0)
+        # The SDK hands over its packets unstuffed: stuff them here, the one place every byte goes out. The SDK
+        # compares the count returned with its own packet's length, so a fully sent stuffed packet counts as that.
+        data = stuff_instruction(bytes(packet))
+        self._last_tx_bytes = len(data)
+        written = self._guard(lambda ser: ser.write(data) or 0)
+        return len(packet) if written == len(data) else 0  # short: the SDK reports COMM_TX_FAIL
 
     def readPort(self, length: int) -> bytes:
         if length <= 0:

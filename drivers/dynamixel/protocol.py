@@ -9,6 +9,11 @@ LEN counts the stuffed bytes, and the CRC covers the stuffed packet, so a receiv
 unstuffs afterwards. The fake motor bus speaks through this module; the real driver sends and receives through
 dynamixel-sdk's own codec, and uses this module's layout constants and :func:`parse_fast_sync_reply` on what the
 SDK hands it. The tests cross-check the two.
+
+dynamixel-sdk 4.1 never stuffs what it sends (``txPacket`` drops ``addStuffing``'s result), so the driver's port
+passes every outgoing packet through :func:`stuff_instruction` (drivers.dynamixel.port): a winch goal such as
+-131073 (``FF FF FD FF``) then reaches the motor as the e-Manual says it must be sent. A test pins the SDK's
+behaviour, so an SDK that starts stuffing by itself is noticed before anything is stuffed twice.
 """
 
 from __future__ import annotations
@@ -353,3 +358,15 @@ class PacketParser:
         if length > self._max_length:
             return f"LEN {length} exceeds the {self._max_length}-byte bound"
         return None
+
+
+def stuff_instruction(frame: bytes) -> bytes:
+    """A complete instruction packet as dynamixel-sdk 4.1 builds it (never stuffed: see the module docstring),
+    stuffed as the e-Manual's transmission order asks, with LEN and CRC over the stuffed bytes. A packet with no
+    FF FF FD after its header, or one that is not a well-formed packet, comes back as it is."""
+    if len(frame) < _HEADER_AND_LENGTH + MIN_INSTRUCTION_LENGTH or not frame.startswith(HEADER):
+        return frame
+    body = frame[_HEADER_AND_LENGTH:-_CRC_SIZE]
+    if _SYNC not in body or _HEADER_AND_LENGTH + (frame[5] | frame[6] << 8) != len(frame):
+        return frame
+    return _frame(frame[4], stuff(body))

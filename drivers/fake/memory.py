@@ -103,6 +103,8 @@ class MemoryMotorBus(MotorBus):
         error."""
         self.reboots: list[int] = []
         """Motors rebooted, in order."""
+        self.unplugged = False
+        """The adapter is gone: every call raises PortError, open() included, until :meth:`plug_in`."""
 
     # --- the script -------------------------------------------------------------------------------------------
 
@@ -129,6 +131,23 @@ class MemoryMotorBus(MotorBus):
             if bits:
                 self._set_torque(motor_id, False)
 
+    def unplug(self) -> None:
+        """The USB adapter vanishes: every call from now on raises PortError (as the real bus does on a vanished
+        port), and so does open(), until :meth:`plug_in`. The motors stay powered, so they keep running their
+        last goals until their Bus Watchdog (:meth:`trip_bus_watchdog`) stops them."""
+        with self._lock:
+            self.unplugged = True
+
+    def plug_in(self) -> None:
+        """The adapter is back: the port opens again (bring-up, as after a re-plug)."""
+        with self._lock:
+            self.unplugged = False
+
+    def trip_bus_watchdog(self) -> None:
+        """The wheels' Bus Watchdog fires after a silence on the bus: every wheel stops (its goal is zeroed)."""
+        with self._lock:
+            self.wheel_goal_m_s = (0.0,) * len(WHEELS)
+
     def hold(self) -> None:
         """The bus goes busy: every call from now on blocks until :meth:`release` (a port stuck in the kernel).
         For a worker on another thread; a call on the test's own thread would wait out HOLD_LIMIT_S."""
@@ -147,9 +166,14 @@ class MemoryMotorBus(MotorBus):
 
     def open(self) -> None:
         with self._lock:
+            if self.unplugged:
+                error = PortError(f"{self.settings.port}: no such device (unplugged)")
+                self._record("open", (), self._clock(), error)
+                raise error
             if self.is_open:
                 return
             self.is_open = True
+            self.wheel_goal_m_s = (0.0,) * len(WHEELS)  # bring-up writes a zero goal velocity, as the real bus
             for motor_id in self.motor_ids:
                 self._set_torque(motor_id, not self.hardware_error[motor_id])
             self._record("open", (), self._clock())
@@ -232,6 +256,9 @@ class MemoryMotorBus(MotorBus):
             if not self.is_open:
                 return
             self.is_open = False
+            if self.unplugged:  # nothing reaches the motors; the real bus logs that and releases the port
+                self._record("close", (), self._clock(), PortError(f"{self.settings.port}: unplugged"))
+                return
             self._set_wheels((0.0,) * len(WHEELS))
             released = self.wheel_ids if self.settings.winches.keep_torque_on_close else self.motor_ids
             for motor_id in released:
@@ -251,8 +278,12 @@ class MemoryMotorBus(MotorBus):
         and raises its error."""
         with self._lock:
             t_s = self._clock()
+            if self.unplugged:
+                error: DriverError = PortError(f"{self.settings.port}: device disconnected (unplugged)")
+                self._record(op, args, t_s, error)
+                raise error
             if not self.is_open:
-                error: DriverError = PortError(f"{self.settings.port}: motor bus is not open")
+                error = PortError(f"{self.settings.port}: motor bus is not open")
                 self._record(op, args, t_s, error)
                 raise error
             action = self._script[op].popleft() if self._script[op] else None
@@ -326,8 +357,10 @@ class MemoryImu(Imu):
         self._frozen: int | None = None
         """The last sample's number while the link is silent; None while it streams."""
         self._lost = 0
+        self._lost_since_s: float | None = None
         self.starts = 0
         self.closed = False
+        self.reopens = 0
 
     # --- the script -------------------------------------------------------------------------------------------
 
@@ -341,6 +374,30 @@ class MemoryImu(Imu):
         with self._lock:
             if self._frozen is None and self._started_s is not None:
                 self._frozen = self._newest()
+
+    def unplug(self) -> None:
+        """The device vanishes: silent, as :meth:`stale`, and :attr:`lost_since_s` says since when (the real
+        driver is then reopening its port)."""
+        self.stale()
+        with self._lock:
+            if self._lost_since_s is None:
+                self._lost_since_s = self._clock()
+
+    def plug_in(self) -> None:
+        """The device is back and streaming (the real driver reopened and configured it)."""
+        with self._lock:
+            if self._lost_since_s is not None:
+                self._lost_since_s = None
+                self.reopens += 1
+        self.resume()
+
+    @property
+    def lost_since_s(self) -> float | None:
+        return self._lost_since_s
+
+    @property
+    def error(self) -> DriverError | None:
+        return None if self._lost_since_s is None else PortError("IMU link lost (unplugged)")
 
     def resume(self) -> None:
         """Samples arrive again; those the device sent meanwhile are lost (counted as counter gaps)."""
@@ -393,6 +450,7 @@ class MemoryImu(Imu):
                 resyncs=0,
                 counter_gaps=gaps,
                 rate_hz=0.0 if self._frozen is not None else self.rate_hz,
+                reopens=self.reopens,
             )
 
     def close(self) -> None:

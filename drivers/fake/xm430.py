@@ -8,6 +8,12 @@ Return Delay Time and Status Return Level and are paced at the baud rate.
 
 Choices where the e-Manual gives no answer:
 
+* Reception follows the e-Manual's order: find the header (FF FF FD FD is stuffed data, not one), take LEN bytes,
+  check the CRC over them as received, then remove the byte stuffing. The e-Manual does not say what firmware
+  does with an FF FF FD inside a packet that is not followed by the stuffing FD (a sender that did not stuff, as
+  dynamixel-sdk 4.1 does not). The emulator removes the byte after it whatever it is, the stricter reading
+  (UNVERIFIED on a real motor): such a Write is one byte short (Data Length Error), and a Sync Write cannot be
+  split into its motors' shares and is ignored.
 * A received packet whose CRC fails is dropped without a reply. The e-Manual's reception order only goes on
   once the CRC matches, and a corrupt packet's ID cannot be trusted to pick the motor that would answer.
 * A Fast Sync/Bulk Read reply from which some requested motors are missing (silent, or firmware < 45) still

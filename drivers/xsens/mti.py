@@ -39,6 +39,10 @@ RATE_WINDOW_S = 1.0
 CLOSE_JOIN_S = 1.0
 """Upper bound on how long close() waits for the reader thread."""
 WRITE_TIMEOUT_S = 1.0
+REOPEN_FIRST_S = 0.1
+REOPEN_MAX_S = 2.0
+"""A lost port is reopened after REOPEN_FIRST_S, the wait doubling to REOPEN_MAX_S: a re-plugged USB adapter is
+back within about a second, and one that is not does not come back faster for being hammered."""
 _ARRIVALS_KEPT = 4096
 """Arrival times kept for the rate: more than a window's worth at the fastest output (2000 Hz)."""
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -78,6 +82,8 @@ class XsensMti(Imu):
         self._last_counter: int | None = None
         self._arrivals: deque[float] = deque(maxlen=_ARRIVALS_KEPT)
         self._after_ack: list[Frame] = []  # frames that came in the same read as the last ack
+        self._lost_since_s: float | None = None
+        self._reopens = 0
 
     # --- Imu ------------------------------------------------------------------------------------------------
 
@@ -111,6 +117,7 @@ class XsensMti(Imu):
                 resyncs=self._parser.resyncs,
                 counter_gaps=self._counter_gaps,
                 rate_hz=self._measured_rate_hz(time.monotonic()),
+                reopens=self._reopens,
             )
 
     def close(self) -> None:
@@ -133,6 +140,11 @@ class XsensMti(Imu):
     def connected(self) -> bool:
         """True while streaming: started, not closed, and the port has not failed."""
         return self._thread is not None and not self._closed and self._error is None
+
+    @property
+    def lost_since_s(self) -> float | None:
+        """When the port was lost (monotonic s), while the reader thread tries to reopen it; None while streaming."""
+        return self._lost_since_s
 
     @property
     def error(self) -> DriverError | None:
@@ -241,22 +253,56 @@ class XsensMti(Imu):
     # --- streaming (reader thread) --------------------------------------------------------------------------
 
     def _read_loop(self) -> None:
-        ser = self._require_serial()
         port = self._settings.port
         try:
             while not self._stop.is_set():
-                # Blocks in select() until at least one byte arrives or close() calls cancel_read().
-                chunk = ser.read(max(1, ser.in_waiting))
-                if chunk:
-                    self._ingest(chunk, time.monotonic())
-        except (OSError, termios.error) as exc:  # SerialException is an OSError; termios.error is not
-            if not self._stop.is_set():
-                self._error = PortError(f"{port}: IMU link lost: {exc}")
-                _log.error("%s", self._error)
+                try:
+                    self._stream()
+                except (OSError, termios.error) as exc:  # SerialException is an OSError; termios.error is not
+                    if self._stop.is_set():
+                        return
+                    self._error = PortError(f"{port}: IMU link lost: {exc}")
+                    self._lost_since_s = time.monotonic()
+                    _log.error("%s; reopening", self._error)
+                    self._reopen()
         except Exception as exc:
             # A bug here must not vanish with the thread: flag it so the daemon sees a dead IMU.
             self._error = ImuError(f"{port}: IMU reader stopped: {exc!r}")
             _log.exception("%s: IMU reader stopped", port)
+
+    def _stream(self) -> None:
+        ser = self._require_serial()
+        while not self._stop.is_set():
+            # Blocks in select() until at least one byte arrives or close() calls cancel_read().
+            chunk = ser.read(max(1, ser.in_waiting))
+            if chunk:
+                self._ingest(chunk, time.monotonic())
+
+    def _reopen(self) -> None:
+        """Open and configure the port again until it works or close() is called (reader thread; the caller's
+        configuration steps are safe here, as nothing else touches the port once streaming)."""
+        self._release_port()
+        wait_s = REOPEN_FIRST_S
+        while not self._stop.wait(wait_s):
+            try:
+                self._serial = self._open()
+                if self._settings.configure:
+                    self._configure()
+                    with self._lock:
+                        self._publish(self._after_ack, time.monotonic())
+                with self._port_errors("switching to blocking reads"):
+                    self._serial.timeout = None
+            except DriverError as exc:
+                self._release_port()
+                _log.debug("%s: reopening failed: %s", self._settings.port, exc)
+                wait_s = min(REOPEN_MAX_S, 2.0 * wait_s)
+                continue
+            gone_s = time.monotonic() - (self._lost_since_s or time.monotonic())
+            _log.warning("%s: IMU back after %.1f s", self._settings.port, gone_s)
+            self._reopens += 1
+            self._error = None
+            self._lost_since_s = None
+            return
 
     def _ingest(self, chunk: bytes, t_s: float) -> None:
         with self._lock:

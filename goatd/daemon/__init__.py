@@ -64,6 +64,17 @@ class DaemonSettings:
         le=10.0,
     )
 
+    device_lost_exit_s: float = setting(
+        10.0,
+        unit="s",
+        doc=(
+            "a motor bus or IMU gone this long (reopened with back-off meanwhile, wheels stopped) ends the daemon "
+            "with exit status 1 and the reason, so systemd restarts it"
+        ),
+        ge=1.0,
+        le=3600.0,
+    )
+
     def estimator_path(self) -> Path:
         path = Path(self.estimator).expanduser()
         return path if path.is_absolute() else REPO_ROOT / path

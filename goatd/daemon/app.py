@@ -122,7 +122,11 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
             telemetry.publish,
             notifier,
             extra_diag=lambda: {
-                "zenoh": {"publish_errors": telemetry.publish_errors if telemetry else 0},
+                "zenoh": {
+                    "publish_errors": telemetry.publish_errors if telemetry else 0,
+                    "flood_dropped": telemetry.flood_dropped if telemetry else 0,
+                    "handler_errors": telemetry.handler_errors if telemetry else 0,
+                },
                 "scheduling": scheduling,
             },
         )

@@ -3,7 +3,8 @@
 The caller (goatd.daemon.scheduler) passes the readings and the times, so tests can run it on made-up
 samples. Per tick::
 
-    safety        command timeout, IMU age, motor read failure, motor hardware errors  -> faults, stop / hold
+    safety        command timeout, IMU age or loss, motor read failure or loss, motor hardware errors, a gap in
+                  the wheel writes  -> faults, stop / hold / resume
     inputs        goatd.daemon.inputs: the sensors record and the 21 inputs from it
     estimate      goatd.daemon.estimate.EstimatePath: the network's step (hidden state held), the gyro correction,
                   W (eq. 5, last good / fallback, or fixed); reset on request, after a gap in the steps, after a bad
@@ -15,13 +16,17 @@ samples. Per tick::
 
 "Stop" ramps the wheels to zero at the acceleration limit (the robot is fine, its inputs are not); "hold" puts
 them at zero at once (the bus or a motor is faulted, so a ramp could not be trusted to arrive). Both, and every
-estimator reset, clear the PID's memory and the held heading (``VelocityPid.reset``). Commands arrive
+estimator reset, clear the PID's memory and the held heading (``VelocityPid.reset``). "Resume" follows a gap in
+the wheel writes (a stalled process, a bus lost and reopened, writes skipped behind a stuck read): the motors'
+Bus Watchdog may have zeroed the wheels meanwhile, so the ramp restarts from the speeds the motors report and
+climbs back under the acceleration limit, never from the goal written before the gap. Commands arrive
 between ticks (``on_velocity`` and the others, called on the loop's thread) and take effect on the next one.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,10 +38,10 @@ import numpy.typing as npt
 from drivers.interfaces import ImuSample, MotorSample
 from goatd.control import ControlError
 from goatd.control.heading import HEADING_OFF
-from goatd.control.mixing import RateLimiter, WheelMixer
+from goatd.control.mixing import WHEEL_SIDES, RateLimiter, WheelMixer
 from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid
 from goatd.control.settings import rim_speed_limit_m_s
-from goatd.daemon.commands import CommandRejected, parse_morph, parse_reboot, parse_velocity
+from goatd.daemon.commands import CommandRejected, parse, parse_morph, parse_reboot, parse_velocity, short
 from goatd.daemon.config import Config
 from goatd.daemon.estimate import EstimatePath, Estimator
 from goatd.daemon.inputs import inputs_from_record, sensors_record
@@ -45,6 +50,10 @@ from goatd.daemon.messages import state_message
 log = logging.getLogger("goatd.daemon")
 
 ZERO_WHEELS: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+WRITE_GAP_FRACTION = 0.75
+"""Wheel goals that have not reached the motors for this fraction of their Bus Watchdog period (``motors.
+bus_watchdog_s``) may have been zeroed by it: the ramp restarts from the wheels' measured speeds, not from the last
+goal (the same margin as the driver's watchdog check: the motors' clock is not ours)."""
 WINCH_WRITE_EPS_M = 1e-5
 """A winch goal that moved less than this (0.01 mm, below one encoder pulse on the spool) is not rewritten."""
 
@@ -117,7 +126,7 @@ class Controller:
     def on_velocity(self, payload: bytes, now_s: float) -> None:
         self.commands.received["cmd/vel"] += 1
         try:
-            lin, yaw = parse_velocity(payload)
+            lin, yaw = parse(parse_velocity, payload)
         except CommandRejected as exc:
             self._reject("cmd/vel", exc)
             return
@@ -132,7 +141,7 @@ class Controller:
     def on_morph(self, payload: bytes) -> None:
         self.commands.received["cmd/morph"] += 1
         try:
-            shape, tendon = parse_morph(payload)
+            shape, tendon = parse(parse_morph, payload)
             self.winch_target_m = self.control.morph_target_m(shape=shape, tendon_m=tendon)
         except (CommandRejected, ControlError) as exc:
             self._reject("cmd/morph", exc)
@@ -149,12 +158,12 @@ class Controller:
         error when ``daemon.reboot_on_hardware_error`` is off, once a person has looked."""
         self.commands.received["cmd/reboot"] += 1
         try:
-            motor = parse_reboot(payload)
+            motor = parse(parse_reboot, payload)
             ids = {name: motor_id for motor_id, name in self.motor_names.items()}
             motor_id = ids.get(motor) if isinstance(motor, str) else motor
             if motor_id is None or motor_id not in self.motor_names:
                 known = ", ".join(f"{name} ({i})" for i, name in sorted(self.motor_names.items()))
-                raise CommandRejected(f"no motor {motor!r} on this robot (known: {known})")
+                raise CommandRejected(f"no motor {short(motor)} on this robot (known: {known})")
         except CommandRejected as exc:
             self._reject("cmd/reboot", exc)
             return
@@ -179,17 +188,24 @@ class Controller:
         motor_fault: str | None,
         imu: ImuSample | None,
         imu_age_s: float,
+        imu_fault: str | None = None,
+        write_gap_s: float = 0.0,
     ) -> TickOutput:
-        """One tick. ``motors`` None with ``motor_fault`` naming why (a fault name) when there is no reading."""
+        """One tick. ``motors`` None with ``motor_fault`` naming why (a fault name) when there is no reading;
+        ``imu_fault`` a fault of the IMU's link beyond its age (``imu.lost``: the device is gone and being
+        reopened); ``write_gap_s`` how long since wheel goals last reached the motors (one period normally)."""
         c = self.control
         faults: list[str] = []
         stop = False  # ramp the wheels to zero
         hold = False  # wheels at zero now (the bus or a motor is faulted)
+        resume = False  # restart the wheels' ramp from what the motors report
 
         if self.last_cmd_s is not None and now_s - self.last_cmd_s > c.command_timeout_s:
             faults.append("cmd.timeout")
             stop = True
             self.cmd_lin_m_s = self.cmd_yaw_rad_s = 0.0
+        if imu_fault is not None:
+            faults.append(imu_fault)
         if imu_age_s > c.imu_stale_s:
             faults.append("imu.stale")
             if imu_age_s > c.imu_stop_s:
@@ -202,6 +218,11 @@ class Controller:
             for motor_id, names in motors.hardware_errors:
                 faults.append(f"motors.hardware.{self.motor_names.get(motor_id, motor_id)}:{'+'.join(names)}")
                 hold = True
+            if write_gap_s > WRITE_GAP_FRACTION * self.cfg.motors.bus_watchdog_s:
+                # A stall, a lost bus or skipped writes: the motors' Bus Watchdog may have stopped the wheels, or
+                # they ran on at the old goal. Only the reading says which; the ramp starts from it.
+                faults.append("motors.write_gap")
+                resume = True
 
         # Inputs, through the training pipeline's own functions.
         record = sensors_record(
@@ -241,6 +262,11 @@ class Controller:
             wheels = ZERO_WHEELS
             limited: str | None = None
         else:
+            if resume:
+                assert motors is not None
+                self.pid.reset()
+                self.mixer.reset(*measured_sides_m_s(motors))
+                dt_s = min(dt_s, c.period_s)  # one period's step from the reading, not a stall's worth
             if stop:
                 self.pid.reset()
                 command = self.mixer.ramp_to_zero(dt_s)
@@ -299,3 +325,14 @@ class Controller:
         self._reset_requested = False
         self.pid.reset()  # its memory came from the old hidden state's estimates
         log.info("estimator hidden state reset (%s)", why)
+
+
+def measured_sides_m_s(motors: MotorSample) -> tuple[float, float]:
+    """(left, right) rim speeds the motors report, each side's wheels averaged (m/s, forward positive)."""
+
+    def side(name: str) -> float:
+        speeds = [w.velocity_m_s for w, s in zip(motors.wheels, WHEEL_SIDES, strict=True) if s == name]
+        mean = sum(speeds) / len(speeds)
+        return mean if math.isfinite(mean) else 0.0
+
+    return side("left"), side("right")

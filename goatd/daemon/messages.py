@@ -14,13 +14,14 @@ pid.yaw) and "cross_track" (m, the offset from the line the hold began on, left 
 ``wheels`` {"left", "right"} (rim speed goals, m/s) and "limited" (null, speed, accel or speed+accel: which
 limit changed eq. 4's mix), ``winches`` {"target", "goal"}
 ([left, right] m: the morph target and the rate-limited goal), ``faults`` (names: cmd.timeout, imu.stale,
-imu.stop, motors.read, motors.timeout, motors.busy, motors.hardware.<role>:<bits>, estimator.nonfinite,
-estimator.width, estimator.inputs), ``timing`` (the previous tick's stage times, s, added by the scheduler: a
-tick's own publishing is timed after its state is sent).
+imu.stop, imu.lost, motors.read, motors.timeout, motors.busy, motors.lost, motors.write_gap,
+motors.hardware.<role>:<bits>, estimator.nonfinite, estimator.width, estimator.inputs), ``timing`` (the
+previous tick's stage times, s, added by the scheduler: a tick's own publishing is timed after its state is sent).
 
 ``diag`` (``goatd.diag/1``, 1 Hz, built by :func:`diag_message` from the scheduler's and the controller's
 counters): loop period / lateness / per-stage times (p50, p99, max of recent ticks, s), overruns and skipped
-deadlines, bus counters and motor health, IMU rate and link errors, estimator resets, command counts
+deadlines, bus counters, motor health, write gaps and a lost bus (since, why, reopen attempts), IMU rate, link
+errors, reopens and how long it has been lost, estimator resets, command counts
 (received, rejected, clamped), fault tick counts, sd_notify, and what the caller adds (the scheduling the loop
 got, Zenoh's publish errors).
 
@@ -103,6 +104,8 @@ def diag_message(
     bus_counters: Mapping[str, object] | None,
     health: Iterable[MotorHealth],
     imu: ImuStats,
+    bus_lost: Mapping[str, Any],
+    imu_lost_s: float | None,
     controller: Controller,
     sd_notify: tuple[int, int],
     extra: Mapping[str, Any],
@@ -132,6 +135,8 @@ def diag_message(
             "write_errors": s.write_errors,
             "reboots": s.reboots,
             "reboot_failures": s.reboot_failures,
+            "write_gaps": s.write_gaps,
+            "lost": dict(bus_lost),
             "last_error": bus_last_error,
             "counters": None if bus_counters is None else dict(bus_counters),
             "health": [
@@ -151,6 +156,8 @@ def diag_message(
             "bad_checksums": imu.bad_checksums,
             "resyncs": imu.resyncs,
             "counter_gaps": imu.counter_gaps,
+            "reopens": imu.reopens,
+            "lost_s": imu_lost_s,
         },
         "estimator": {"resets": c.estimator_resets, "width_rejected": c.estimate.width.rejected},
         "commands": {

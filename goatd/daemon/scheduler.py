@@ -12,6 +12,13 @@ behind: that tick has no reading (``motors.busy``), and no goals are queued behi
 motors' Bus Watchdog stops the wheels if the bus stays silent). Motor health (temperature, voltage, hardware
 error) is read one motor per slot, round robin, behind a tick's write.
 
+A device that is gone (its port vanished: a read raising PortError; the IMU driver's ``lost_since_s``) is a
+fault, not an end: the wheels are held (no goals written to a bus that is gone), the bus is reopened on the bus
+thread with back-off (goatd.daemon.reconnect; the IMU driver reopens its own port), and the first tick after it
+is back restarts the wheels from what they report (``motors.write_gap``). A device gone longer than
+``daemon.device_lost_exit_s`` ends the loop with DaemonError: the daemon exits non-zero with the reason, stops
+feeding the systemd watchdog on the way, and systemd restarts it.
+
 Two seams make it testable without threads or wall time: the ``clock`` (goatd.daemon.clock: what time it is and
 how the loop waits) and the ``worker`` (an executor with one thread on the robot). A test passes a virtual clock
 and a worker it steps itself, so which tick sees a slow bus call finish is arithmetic, not load.
@@ -30,12 +37,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from drivers.errors import DriverError
+from drivers.errors import DriverError, PortError
 from drivers.interfaces import Imu, MotorBus, MotorHealth, MotorSample
 from goatd.base.layout import WHEELS, WINCHES
+from goatd.daemon import DaemonError
 from goatd.daemon.clock import Clock, SystemClock
 from goatd.daemon.controller import ZERO_WHEELS, Controller
 from goatd.daemon.messages import diag_message
+from goatd.daemon.reconnect import Reconnect
 
 log = logging.getLogger("goatd.daemon")
 
@@ -90,6 +99,8 @@ class LoopStats:
     write_errors: int = 0
     reboots: int = 0
     reboot_failures: int = 0
+    write_gaps: int = 0
+    """Ticks that found the last wheel goals older than the motors' Bus Watchdog allows (a stall, a lost bus)."""
     period_s: Percentiles = field(default_factory=Percentiles)
     lateness_s: Percentiles = field(default_factory=Percentiles)
     bus_s: Percentiles = field(default_factory=Percentiles)
@@ -147,6 +158,12 @@ class TickLoop:
         self._health_next = 0
         self._last_reboot_s: dict[int, float] = {}
         self._last_error: str | None = None
+        self._write_ok_s: float | None = None
+        """When the latest wheel goals reached the motors (monotonic s); None before the first (set on the bus
+        thread: one float, read whole on the loop's)."""
+        self.bus_link = Reconnect(give_up_s=controller.cfg.daemon.device_lost_exit_s)
+        self._reopen_job: concurrent.futures.Future[None] | None = None
+        self._imu_lost_logged = False
         self._last_timing: dict[str, float] | None = None
         """The previous tick's stages (s), sent in this tick's state: a tick's own publishing is timed after it."""
 
@@ -191,11 +208,13 @@ class TickLoop:
         clock = self.clock
         stats.ticks += 1
         self._collect_write()
-        sample, fault = await self._read()
+        imu_lost = self._check_devices(start)
+        sample, fault = await self._read(start)
         t_read = clock.monotonic()
         stats.bus_s.add(t_read - start)
         imu_sample = self.imu.latest()
         age = math.inf if imu_sample is None else clock.monotonic() - imu_sample.t_s
+        write_gap_s = 0.0 if self._write_ok_s is None else start - self._write_ok_s
         out = self.controller.step(
             now_s=start,
             dt_s=dt_s,
@@ -204,7 +223,11 @@ class TickLoop:
             motor_fault=fault,
             imu=imu_sample,
             imu_age_s=age,
+            imu_fault="imu.lost" if imu_lost else None,
+            write_gap_s=write_gap_s,
         )
+        if "motors.write_gap" in out.state["faults"]:
+            stats.write_gaps += 1
         t_control = clock.monotonic()
         stats.policy_s.add(out.policy_s)
         stats.control_s.add(t_control - t_read - out.policy_s)
@@ -226,7 +249,31 @@ class TickLoop:
             "tick": t_end - start,
         }
 
-    async def _read(self) -> tuple[MotorSample | None, str | None]:
+    def _check_devices(self, now_s: float) -> bool:
+        """Give up on a device gone too long (DaemonError); whether the IMU is gone now."""
+        link = self.bus_link
+        if link.expired(now_s):
+            raise DaemonError(
+                f"the motor bus {self.controller.cfg.motors.port} has been gone for {link.gone_s(now_s):.1f} s "
+                f"(daemon.device_lost_exit_s), {link.attempts} reopen attempts: {link.reason}"
+            )
+        since = self.imu.lost_since_s
+        if since is None:
+            self._imu_lost_logged = False
+            return False
+        if not self._imu_lost_logged:
+            self._imu_lost_logged = True
+            log.error("IMU lost; the driver is reopening it (wheels stop; exit after %g s)", self.bus_link.give_up_s)
+        if now_s - since > self.bus_link.give_up_s:
+            raise DaemonError(
+                f"the IMU {self.controller.cfg.imu.port} has been gone for {now_s - since:.1f} s "
+                f"(daemon.device_lost_exit_s): {self.imu.error}"
+            )
+        return True
+
+    async def _read(self, now_s: float) -> tuple[MotorSample | None, str | None]:
+        if self.bus_link.lost and not self._reopen(now_s):
+            return None, "motors.lost"
         if self._busy():
             self.stats.bus_busy += 1
             return None, "motors.busy"
@@ -238,13 +285,55 @@ class TickLoop:
         exc = job.exception()
         if exc is None:
             return job.result(), None
+        if isinstance(exc, PortError):
+            self._lose_bus(now_s, exc)
+            return None, "motors.lost"
         if isinstance(exc, DriverError):
             self._note_error(f"read: {type(exc).__name__}: {exc}")
             return None, "motors.read"
         raise exc
 
+    def _lose_bus(self, now_s: float, exc: DriverError) -> None:
+        reason = f"{type(exc).__name__}: {exc}"
+        if not self.bus_link.lost:
+            log.error(
+                "motor bus lost (%s): wheels held, reopening with back-off, exit after %g s",
+                reason,
+                self.bus_link.give_up_s,
+            )
+        self._last_error = f"lost: {reason}"
+        self.bus_link.lose(now_s, reason)
+
+    def _reopen(self, now_s: float) -> bool:
+        """One step of getting a lost bus back: collect the last attempt, start the next when due. True when it is
+        back (this tick reads as usual)."""
+        job = self._reopen_job
+        if job is not None:
+            if not job.done():
+                return False
+            self._reopen_job = None
+            exc = job.exception()
+            if exc is None:
+                attempts = self.bus_link.attempts + 1
+                gone_s = self.bus_link.recovered(now_s)
+                log.warning("motor bus back after %.1f s (%d attempt(s))", gone_s, attempts)
+                return True
+            if not isinstance(exc, DriverError):
+                raise exc
+            self.bus_link.attempt_failed(now_s, f"{type(exc).__name__}: {exc}")
+            self._note_error(f"reopen: {type(exc).__name__}: {exc}")
+        if self.bus_link.due(now_s) and not self._busy():
+            self._reopen_job = self.worker.submit(self._reopen_bus)
+        return False
+
+    def _reopen_bus(self) -> None:
+        # On the bus thread: release what is left of the old port, then the whole bring-up again (the motors may
+        # have been power-cycled meanwhile; bring-up checks and configures each one).
+        self.bus.close()
+        self.bus.open()
+
     def _busy(self) -> bool:
-        jobs: Iterable[concurrent.futures.Future[Any] | None] = (self._read_job, self._health_job)
+        jobs: Iterable[concurrent.futures.Future[Any] | None] = (self._read_job, self._health_job, self._reopen_job)
         return any(j is not None and not j.done() for j in jobs)
 
     def _submit_writes(
@@ -254,6 +343,11 @@ class TickLoop:
         sample: MotorSample | None,
         now_s: float,
     ) -> None:
+        if self.bus_link.lost:
+            # Nothing to write to; the winch goal goes out again once the bus is back.
+            if winches is not None:
+                self.controller.winch_write_failed()
+            return
         if self._read_job is not None and not self._read_job.done():
             # The bus thread is stuck in a read: queueing writes behind it would send stale goals later. The
             # motors' Bus Watchdog stops the wheels if the bus stays silent.
@@ -273,6 +367,7 @@ class TickLoop:
     def _write(self, wheels: tuple[float, ...], winches: tuple[float, float] | None, reboot: int | None) -> None:
         # Runs on the bus thread. The wheels first: they are the time-critical goal.
         self.bus.write_wheels(wheels)
+        self._write_ok_s = self.clock.monotonic()
         if winches is not None:
             self.bus.write_winches(winches)
         if reboot is not None:
@@ -339,6 +434,8 @@ class TickLoop:
 
     def diag(self) -> dict[str, Any]:
         counters = getattr(self.bus, "counters", None)
+        now_s = self.clock.monotonic()
+        imu_since = self.imu.lost_since_s
         return diag_message(
             t_unix_s=self.clock.unix(),
             period_s=self.period_s,
@@ -347,6 +444,13 @@ class TickLoop:
             bus_counters=counters.snapshot() if counters is not None else None,
             health=[h for _, h in sorted(self._health.items())],
             imu=self.imu.stats(),
+            bus_lost={
+                "lost_s": self.bus_link.gone_s(now_s) if self.bus_link.lost else None,
+                "reason": self.bus_link.reason,
+                "attempts": self.bus_link.attempts,
+                "reopened": self.bus_link.reopened,
+            },
+            imu_lost_s=None if imu_since is None else now_s - imu_since,
             controller=self.controller,
             sd_notify=(self.notifier.sent, self.notifier.failures),
             extra=self.extra_diag(),
