@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long lint typecheck bench data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench faults data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,11 @@ test: lint typecheck
 # Every scenario for ten simulated minutes (the simulator's stability criterion): about 13 minutes on 2 cores.
 test-long: $(STAMP)
 	GOATD_STABILITY_S=600 $(BIN)/python -m pytest -q -m long -n auto
+
+# The fault matrix: every fault injected into goatd run on goatd sim, a fresh pair per fault (about 5 minutes);
+# reports/faults/ and the README's table. --strict: exit 1 on a missed row.
+faults: $(STAMP)
+	$(BIN)/python -m bench.faults
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
@@ -118,6 +123,9 @@ install-service: install-udev
 	install -d -m 0750 -o root -g goatd /etc/goatd
 	test -e /etc/goatd/goatd.yaml || install -m 0640 -o root -g goatd config/goatd.yaml /etc/goatd/goatd.yaml
 	/opt/goatd/.venv/bin/goatd check-config /etc/goatd/goatd.yaml >/dev/null
+	# The robot's mutual-TLS credentials, once (README, Security); move /etc/goatd/keys/ca.key off the robot after.
+	test -e /etc/goatd/keys/robot.pem || /opt/goatd/.venv/bin/goatd keys --out /etc/goatd/keys --group goatd \
+		--robot "$$(/opt/goatd/.venv/bin/python -c 'from goatd.daemon import config; print(config.load("/etc/goatd/goatd.yaml").robot.id)')"
 	install -m 0644 systemd/goatd.service /etc/systemd/system/goatd.service
 	systemctl daemon-reload
 	systemctl enable goatd.service

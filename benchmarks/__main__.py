@@ -7,7 +7,14 @@ import platform
 import sys
 import time
 
-SUITES = ("benchmarks.bus", "benchmarks.mti", "benchmarks.sim", "benchmarks.policy", "benchmarks.daemon")
+SUITES = (
+    "benchmarks.bus",
+    "benchmarks.mti",
+    "benchmarks.sim",
+    "benchmarks.policy",
+    "benchmarks.daemon",
+    "benchmarks.fuzz",
+)
 
 
 def table(rows: list[dict[str, object]]) -> str:

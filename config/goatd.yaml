@@ -42,11 +42,19 @@ imu:                           # the payload IMU: an Xsens MTi over Xbus (MTData
   configure: true              # send GoToConfig / SetOutputConfiguration / GoToMeasurement at start
   ack_timeout_s: 0.5           # s; wait for each configuration acknowledgement
 
-zenoh:                         # the Zenoh session: telemetry out, commands in
+zenoh:                         # the Zenoh session: telemetry out, commands in (README, Security)
   mode: peer                   # peer (direct to others), client (through a router) or router
-  connect: []                  # endpoints to connect to, e.g. [tcp/192.168.1.10:7447]
-  listen: []                   # endpoints to listen on, e.g. [tcp/0.0.0.0:7447]; empty: zenoh's default
-  multicast_scouting: true     # find peers on the LAN by UDP multicast (false for isolated networks)
+  connect: []                  # endpoints to connect to, e.g. [tls/192.168.1.10:7447]
+  listen: [tls/0.0.0.0:7447]   # endpoints to listen on; operators connect here (mutual TLS only)
+  observe: [tls/127.0.0.1:7447]  # where goatd sub / goatd record on the robot connect (the daemon's port is its own)
+  multicast_scouting: false    # operators connect to listen's endpoint; true: also found by UDP multicast
+  tls:                         # mutual TLS: the robot's certificate and the CA its operators' come from (goatd keys)
+    ca: /etc/goatd/keys/ca.pem            # the CA certificate that signed the robot's and every operator's
+    certificate: /etc/goatd/keys/robot.pem  # the robot's certificate (its SAN: the names operators connect to)
+    private_key: /etc/goatd/keys/robot.key  # its key: mode 0640, group goatd (goatd keys --group goatd)
+  usrpwd: null                 # instead of tls: {users_file, user, password_file}; login only, not encrypted
+  operators: [operator]        # certificate Common Names allowed to command the robot and read its config
+  readers: []                  # Common Names allowed to read telemetry only; []: every peer with a certificate
 
 control:                       # the control loop: feedforward PID (paper eqs. 2-3), width W (eq. 5), mixing (eq. 4), limits
   rate_hz: 20.0                # Hz; loop rate on absolute deadlines (the paper's 20 Hz; 1-200, 100 must hold)

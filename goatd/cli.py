@@ -33,6 +33,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("record",), "record", "write the robot's Zenoh topics (state, sensors, diag, commands, mocap) to a robot log"),
     (("run",), "run", "the daemon: sensors to wheel commands every tick, telemetry and commands on Zenoh"),
     (("sub",), "sub", "the Zenoh telemetry subscriber: a live view of state and diag, or --json lines"),
+    (("keys",), "keys", "make the CA and certificates for Zenoh mutual TLS between the robot and its operators"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),
     (("eval",), "eval", "score the estimator, the classical baseline and the ablation in the paper's Table I"),
 )

@@ -4,7 +4,8 @@ Zenoh runs subscriber callbacks on its own threads, and :class:`~goatd.base.form
 not thread-safe. So a callback only copies the payload and its receive time into one bounded queue; a single
 writer thread parses, writes and flushes. When the queue is full (the disk or the writer cannot keep up) the
 sample is counted as dropped for its topic rather than blocking zenoh's thread: nothing is lost silently, the
-footer and the summary list every drop.
+footer and the summary list every drop. Each topic may fill only its share of the queue, so a flood on one (a
+peer fuzzing ``cmd/vel``) is dropped on that topic and cannot crowd out the robot's ``state`` and ``sensors``.
 """
 
 from __future__ import annotations
@@ -89,6 +90,9 @@ class Recorder:
         self._lock = threading.Lock()
         self._accepting = False
         self._full_drops: dict[str, int] = {}
+        self._share = max(1, queue_size // max(1, len(self.topics)))
+        """The most samples of one topic the queue holds at a time."""
+        self._queued: dict[str, int] = dict.fromkeys(self.topics, 0)
         self.records: dict[str, int] = dict.fromkeys(self.topics, 0)
         self.dropped: dict[str, int] = {}
         self._warnings: dict[str, int] = {}
@@ -115,10 +119,15 @@ class Recorder:
             with self._lock:
                 if not self._accepting:
                     return  # after the end of the recording: outside it, not lost from it
+                if self._queued[topic] >= self._share:
+                    self._full_drops[topic] = self._full_drops.get(topic, 0) + 1
+                    return
                 try:
                     self._queue.put_nowait((topic, received_s, payload))
                 except queue.Full:
                     self._full_drops[topic] = self._full_drops.get(topic, 0) + 1
+                    return
+                self._queued[topic] += 1
 
         return on_sample
 
@@ -137,6 +146,8 @@ class Recorder:
                     continue
                 if item is _STOP:
                     return
+                with self._lock:
+                    self._queued[item[0]] -= 1
                 self._write(*item)
         except BaseException as exc:  # reported by stop(); the daemon thread must not die unseen
             self.error = exc
@@ -144,8 +155,10 @@ class Recorder:
     def _write(self, topic: str, received_s: float, payload: bytes) -> None:
         try:
             data = json.loads(payload)
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._drop(topic, f"not JSON ({exc})")
+        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+            # RecursionError: JSON nested past the interpreter's limit (a fuzzer's "[[[[..."); it would otherwise
+            # end the writer thread, and the recording with it.
+            self._drop(topic, f"not JSON ({type(exc).__name__}: {str(exc)[:80]})")
             return
         if not isinstance(data, dict):
             self._drop(topic, f"a JSON {type(data).__name__}, not an object")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 
@@ -723,3 +723,86 @@ def test_a_value_holding_ff_ff_fd_reaches_the_emulated_motor_intact(fake: FakeXM
         assert fake.register(21, "goal_position") == STUFFED_GOAL
     finally:
         link.close()
+
+
+# --- a late reply, deterministically ------------------------------------------------------------------------
+
+
+class ScriptedPort:
+    """A port with one XM430's control table behind it, answering every request in full at once, except one
+    whose reply the script holds back: that reply then arrives just ahead of the next request's, as a reply
+    delayed past its deadline (a USB adapter holding it, a motor slowed down) lands during the next transaction."""
+
+    TABLE = bytes((1020).to_bytes(2, "little")) + bytes(4) + bytes((46,)) + bytes(249)
+    """Model number 1020 (XM430-W350) at 0, firmware 46 at 6; zero elsewhere (no hardware error at 70)."""
+
+    def __init__(self, path: str) -> None:
+        del path
+        self.is_open = self.is_using = False
+        self.ser = None
+        self.baudrate = 1_000_000
+        self.hold_next = False
+        self.sent: list[protocol.Packet] = []
+        self._buffer = bytearray()
+        self._held: list[bytes] = []
+
+    def setBaudRate(self, baudrate: int) -> bool:
+        self.is_open = True
+        return True
+
+    def closePort(self) -> None:
+        self.is_open = False
+
+    def clearPort(self) -> None:
+        self._buffer.clear()
+
+    def writePort(self, packet: Sequence[int]) -> int:
+        request = protocol.decode_packet(bytes(packet))
+        self.sent.append(request)
+        address, size = int.from_bytes(request.params[:2], "little"), int.from_bytes(request.params[2:4], "little")
+        data = self.TABLE[address : address + size]
+        reply = protocol.build_status(request.packet_id, 0, data)
+        if self.hold_next:
+            self.hold_next = False
+            self._held.append(reply)
+        else:
+            self._buffer += b"".join(self._held) + reply
+            self._held.clear()
+        return len(packet)
+
+    def setPacketTimeout(self, packet_length: int) -> None: ...
+
+    def setPacketTimeoutMillis(self, msec: float) -> None: ...
+
+    def isPacketTimeout(self) -> bool:
+        return not self._buffer  # nothing more is coming: every reply not held is already here
+
+    def readPort(self, length: int) -> bytes:
+        out = bytes(self._buffer[:length])
+        del self._buffer[:length]
+        return out
+
+    def getBytesAvailable(self) -> int:
+        return len(self._buffer)
+
+
+def test_a_late_one_byte_reply_is_never_taken_for_the_next_one_byte_read() -> None:
+    ports: list[ScriptedPort] = []
+    link = MotorLink(
+        "scripted", 1_000_000, port_handler_factory=lambda path: ports.append(ScriptedPort(path)) or ports[-1]
+    )
+    link.open()
+    port = ports[0]
+    port.hold_next = True  # the firmware version's reply comes late
+    with pytest.raises(MotorNoReply):
+        link.read(11, REGISTERS["firmware_version"])
+    # Same motor, same reply length: the late firmware version (46 = 0x2E) would read as four hardware error bits.
+    assert link.read(11, REGISTERS["hardware_error_status"]) == 0
+    assert link.counters.stray_packets == 1  # the late reply, dropped for its length during the resync
+    kinds = [
+        (p.packet_id, int.from_bytes(p.params[:2], "little"), int.from_bytes(p.params[2:4], "little"))
+        for p in port.sent
+    ]
+    assert kinds == [(11, 6, 1), (11, 0, 11), (11, 70, 1)]  # firmware, the resynchronising read, hardware status
+    # In sync again: no further resynchronising read.
+    assert link.read(11, REGISTERS["firmware_version"]) == 46 and len(port.sent) == 4

@@ -43,6 +43,8 @@ ROBOT_MODULES = (
     "goatd.commands.run",
     "goatd.commands.record",
     "goatd.commands.sub",
+    "goatd.commands.keys",
+    "goatd.keys",
     "goatd.commands.check_config",
     "goatd.commands.probe_motors",
     "goatd.commands.probe_imu",

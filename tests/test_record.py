@@ -72,6 +72,7 @@ def test_record_writes_each_topic_and_counts_bad_messages_as_dropped(tmp_path: P
             publishers["state"].put(json.dumps({"seq": 3, "t": "soon"}))  # not a number: the receive time
             publishers["diag"].put(json.dumps({"schema": "goatd.diag/1", "ticks": 10}))
             publishers["diag"].put("[1, 2, 3]")  # JSON but not an object: dropped
+            publishers["diag"].put("[" * 5000 + "]" * 5000)  # past the recursion limit: dropped, recording goes on
             publishers["state"].put("{not json")  # dropped; sent last, so its warning means all have arrived
             rec.wait_stderr(lambda line: "'state'" in line and "not JSON" in line, MATCH_TIMEOUT_S)
             for publisher in publishers.values():
@@ -82,11 +83,11 @@ def test_record_writes_each_topic_and_counts_bad_messages_as_dropped(tmp_path: P
     assert summary == {
         "path": str(out),
         "records": {"state": 3, "sensors": 5, "diag": 1, "cmd/vel": 0},
-        "dropped": {"diag": 1, "sensors": 1, "state": 1},
+        "dropped": {"diag": 2, "sensors": 1, "state": 1},
     }
     log = read_robot_log(out)
     assert log.footer is not None and not log.truncated
-    assert log.dropped == {"diag": 1, "sensors": 1, "state": 1}
+    assert log.dropped == {"diag": 2, "sensors": 1, "state": 1}
     assert {topic: len(log.records(topic)) for topic in log.topics()} == {"state": 3, "sensors": 5, "diag": 1}
     assert log.header.robot_id == "rec" and log.header.source == "goatd record"
     assert log.header.meta["topics"] == ["state", "sensors", "diag", "cmd/vel"]
@@ -146,9 +147,8 @@ class _Session:
         return _Subscriber()
 
 
-def test_a_full_queue_counts_drops_instead_of_blocking_zenoh(tmp_path: Path) -> None:
-    release = threading.Event()
-    taken = threading.Event()
+def _held_recorder(release: threading.Event, taken: threading.Event) -> type[Recorder]:
+    """A Recorder whose writer thread, once it has taken a message, waits for ``release`` (a disk that stalls)."""
 
     class SlowRecorder(Recorder):
         def _write(self, topic: str, received_s: float, payload: bytes) -> None:
@@ -156,6 +156,12 @@ def test_a_full_queue_counts_drops_instead_of_blocking_zenoh(tmp_path: Path) -> 
             assert release.wait(10)
             super()._write(topic, received_s, payload)
 
+    return SlowRecorder
+
+
+def test_a_full_queue_counts_drops_instead_of_blocking_zenoh(tmp_path: Path) -> None:
+    release, taken = threading.Event(), threading.Event()
+    SlowRecorder = _held_recorder(release, taken)
     session = _Session()
     writer = RobotLogWriter(tmp_path / "q.jsonl", robot_id="rec", source="test", meta={}, fsync=False)
     recorder = SlowRecorder(session, "rec", ("state",), writer, queue_size=2)
@@ -178,3 +184,25 @@ def test_topics_are_plain_key_suffixes() -> None:
     for bad in ("cmd/*", "_end", "/state", "cmd/", "", "a//b"):
         with pytest.raises(RecordError):
             parse_topics(bad)
+
+
+def test_a_flood_on_one_topic_is_dropped_there_and_cannot_crowd_out_the_others(tmp_path: Path) -> None:
+    release, taken = threading.Event(), threading.Event()
+    SlowRecorder = _held_recorder(release, taken)
+    session = _Session()
+    writer = RobotLogWriter(tmp_path / "f.jsonl", robot_id="rec", source="test", meta={}, fsync=False)
+    recorder = SlowRecorder(session, "rec", ("state", "cmd/vel"), writer, queue_size=8)
+    recorder.start()
+    state, cmd = session.callbacks["goat/rec/state"], session.callbacks["goat/rec/cmd/vel"]
+    state(_Sample('{"seq": 0}'))
+    assert taken.wait(5)  # the writer is held: everything below waits in the queue
+    for _ in range(100):
+        cmd(_Sample('{"lin": 0.1, "yaw": 0}'))  # a flood: only its share (4 of 8) is kept
+    for seq in range(1, 4):
+        state(_Sample(json.dumps({"seq": seq})))  # still room for the robot's own telemetry
+    release.set()
+    recorder.stop()
+    log = read_robot_log(tmp_path / "f.jsonl")
+    assert [r.data["seq"] for r in log.records("state")] == [0, 1, 2, 3]
+    assert len(log.records("cmd/vel")) == 4
+    assert log.dropped == {"cmd/vel": 96}

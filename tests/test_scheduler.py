@@ -729,6 +729,31 @@ def test_the_real_notifier_pings_the_systemd_watchdog_at_its_interval_from_the_t
     assert rig.loop.diag()["sd_notify"] == {"sent": 5, "failures": 0}
 
 
+def test_through_the_real_notify_socket_the_pings_stop_while_the_loop_stalls_and_resume_after() -> None:
+    name = f"goatd-test-{uuid.uuid4().hex}"
+    sent_at: list[float] = []
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as systemd:
+        systemd.bind(b"\0" + name.encode())
+        systemd.setblocking(False)
+        notifier = SdNotifier({"NOTIFY_SOCKET": "@" + name, "WATCHDOG_USEC": "80000"})  # a ping due every 40 ms
+        rig = _rig(watchdog=notifier)
+
+        def read() -> None:  # each tick (before its own ping): what systemd has received, stamped with the time
+            while True:
+                try:
+                    assert systemd.recv(256) == b"WATCHDOG=1"
+                except BlockingIOError:
+                    return
+                sent_at.append(rig.sim.now_s)
+
+        rig.estimator.costs = {5: 3.0}  # tick 5 stalls 3 s: past WatchdogSec, systemd would kill it
+        rig.run(12, at={k: read for k in range(12)})
+        notifier.close()
+    gaps = [b - a for a, b in itertools.pairwise(sent_at)]
+    assert len(sent_at) == 11 and max(gaps) > 3.0  # ticks 0-10's pings; not one while the loop stood
+    assert [g for g in gaps if g < 3.0] == pytest.approx([PERIOD_S] * 9, abs=0.02)  # every tick, before and after
+
+
 def test_a_stalled_tick_stops_the_pings_while_it_lasts() -> None:
     rig = _rig()
     rig.estimator.costs = {3: 1.01}

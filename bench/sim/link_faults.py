@@ -43,6 +43,30 @@ class LinkFault:
         None, unit="s", doc="the IMU sends nothing for this long (its samples are lost), then streams on", gt=0.0, le=60
     )
     imu_bad_checksums: int | None = setting(None, doc="the next this many IMU frames fail their checksum", ge=1, le=1e4)
+    motor_silent: str | None = setting(
+        None,
+        doc="this motor (by role) stops answering; motors_silent: false makes it answer again",
+        choices=MOTOR_ROLES,
+    )
+    crc_errors: int | None = setting(None, doc="the next this many replies of every motor fail their CRC", ge=1, le=1e4)
+    late_replies_s: float | None = setting(
+        None,
+        unit="s",
+        doc="every motor answers this much later than its Return Delay Time; 0 restores it",
+        ge=0.0,
+        le=1.0,
+    )
+    stray_replies: int | None = setting(
+        None,
+        doc="this many well-formed replies nobody asked for (a babbling device), with the next reply",
+        ge=1,
+        le=100,
+    )
+    motors_disconnect: bool | None = setting(
+        None, doc="true: the motor bus's pty closes for good, as when the USB adapter is pulled (motors stay powered)"
+    )
+    imu_garbage: int | None = setting(None, doc="this many random bytes into the IMU's stream", ge=1, le=1e6)
+    imu_disconnect: bool | None = setting(None, doc="true: the IMU's pty closes for good, as when its cable is pulled")
 
     def problems(self) -> list[tuple[str, str]]:
         return exactly_one_field(self, "(link fault)")
@@ -71,3 +95,19 @@ def apply(fault: LinkFault, bus: FakeXM430Bus, mti: FakeMti, motors: MotorsSetti
         mti.mute(fault.imu_mute_s)
     elif fault.imu_bad_checksums is not None:
         mti.bad_checksums(fault.imu_bad_checksums)
+    elif fault.motor_silent is not None:
+        bus.faults.silence(motor_id(motors, fault.motor_silent), True)
+    elif fault.crc_errors is not None:
+        for role in MOTOR_ROLES:
+            bus.faults.corrupt_crc(motor_id(motors, role), fault.crc_errors)
+    elif fault.late_replies_s is not None:
+        for role in MOTOR_ROLES:
+            bus.faults.delay_replies(motor_id(motors, role), fault.late_replies_s)
+    elif fault.stray_replies is not None:
+        bus.faults.stray_replies(motor_id(motors, MOTOR_ROLES[0]), fault.stray_replies)
+    elif fault.motors_disconnect:
+        bus.faults.disconnect()
+    elif fault.imu_garbage is not None:
+        mti.garbage_burst(fault.imu_garbage)
+    elif fault.imu_disconnect:
+        mti.disconnect()

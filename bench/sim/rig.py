@@ -35,7 +35,7 @@ from bench.sim.process import sim_in_subprocess
 from drivers.errors import PortError
 from drivers.fake.process import terminate
 from goatd.base.errors import GoatdError
-from goatd.zenoh_session import ZenohSettings, free_loopback_port, key, open_session
+from goatd.zenoh_session import TlsSettings, ZenohSettings, free_loopback_port, key, open_session
 
 HOST = "127.0.0.1"
 DAEMON_START_TIMEOUT_S = 60.0
@@ -53,33 +53,67 @@ class RigError(GoatdError):
     """The simulator or the daemon did not come up, died, or never published what was waited for."""
 
 
-def endpoint(port: int) -> str:
-    """The loopback TCP endpoint of ``port``; port 0 listens on a port the OS picks."""
-    return f"tcp/{HOST}:{port}"
+def endpoint(port: int, protocol: str = "tcp") -> str:
+    """The loopback endpoint of ``port`` (TCP, or TLS); port 0 listens on a port the OS picks."""
+    return f"{protocol}/{HOST}:{port}"
 
 
-def loopback_yaml(robot: str, *, listen: int = 0, connect: Sequence[int] = ()) -> str:
+def loopback_yaml(
+    robot: str,
+    *,
+    listen: int = 0,
+    connect: Sequence[int] = (),
+    tls: TlsSettings | None = None,
+    operators: Sequence[str] = (),
+    tls_connect: Sequence[int] = (),
+) -> str:
     """The ``robot:`` and ``zenoh:`` sections of a peer that listens on 127.0.0.1:``listen`` (0: any free port;
-    zenoh's own default would listen on every interface) and connects to the given loopback ports."""
-    connects = ", ".join(f"'{endpoint(p)}'" for p in connect)
+    zenoh's own default would listen on every interface) and connects to the given loopback ports. With ``tls``
+    it listens on a ``tls/`` endpoint with those credentials, admitting ``operators`` to command it, and reaches the
+    ports in ``tls_connect`` over TLS."""
+    connects = ", ".join([f"'{endpoint(p)}'" for p in connect] + [f"'{endpoint(p, 'tls')}'" for p in tls_connect])
+    listens = endpoint(listen, "tls" if tls is not None else "tcp")
+    security = ""
+    if tls is not None:
+        security = (
+            f", tls: {{ca: '{tls.ca}', certificate: '{tls.certificate}', private_key: '{tls.private_key}'}}"
+            f", operators: [{', '.join(operators)}]"
+        )
     return (
         f"robot: {{id: {robot}}}\n"
-        f"zenoh: {{mode: peer, listen: ['{endpoint(listen)}'], connect: [{connects}], multicast_scouting: false}}\n"
+        f"zenoh: {{mode: peer, listen: ['{listens}'], connect: [{connects}], multicast_scouting: false{security}}}\n"
     )
 
 
-def write_config(path: Path, robot: str, *, listen: int = 0, connect: Sequence[int] = (), extra: str = "") -> Path:
+def write_config(
+    path: Path,
+    robot: str,
+    *,
+    listen: int = 0,
+    connect: Sequence[int] = (),
+    extra: str = "",
+    tls: TlsSettings | None = None,
+    operators: Sequence[str] = (),
+    tls_connect: Sequence[int] = (),
+) -> Path:
     """``path``, holding :func:`loopback_yaml` followed by ``extra`` (more sections, YAML)."""
-    path.write_text(loopback_yaml(robot, listen=listen, connect=connect) + extra)
+    text = loopback_yaml(robot, listen=listen, connect=connect, tls=tls, operators=operators, tls_connect=tls_connect)
+    path.write_text(text + extra)
     return path
 
 
-def operator_session(*ports: int, listen: int = 0) -> zenoh.Session:
+def operator_session(
+    *ports: int, listen: int = 0, tls: TlsSettings | None = None, tls_ports: Sequence[int] = ()
+) -> zenoh.Session:
     """A session of this process on loopback, listening on ``listen`` (0: any free port) and connected to the
-    given ports; the caller closes it."""
+    given ports, and over TLS with the credentials ``tls`` to ``tls_ports``; the caller closes it."""
     return open_session(
         ZenohSettings(
-            mode="peer", listen=(endpoint(listen),), connect=tuple(endpoint(p) for p in ports), multicast_scouting=False
+            mode="peer",
+            listen=(endpoint(listen),),
+            connect=tuple(endpoint(p) for p in ports) + tuple(endpoint(p, "tls") for p in tls_ports),
+            multicast_scouting=False,
+            tls=tls,
         )
     )
 
@@ -270,19 +304,28 @@ def daemon(
     keep: int | None = None,
     ready: bool = True,
     name: str = "",
+    tls: TlsSettings | None = None,
+    operator_tls: TlsSettings | None = None,
+    operators: Sequence[str] = (),
 ) -> Iterator[Daemon]:
     """``goatd run`` on the simulator's ptys with ``config_yaml`` added to its config (robot id and Zenoh are the
     rig's: it listens on ``port``, default a free one), ``env`` added to its environment, and :class:`Messages`
     of ``topics`` (``keep`` per topic) on a session connected to it and the simulator. With ``ready`` it yields
-    once the first state arrived (else see :meth:`Daemon.wait_ready`). SIGTERM on exit."""
+    once the first state arrived (else see :meth:`Daemon.wait_ready`). SIGTERM on exit. With ``tls`` the daemon
+    listens over mutual TLS with those credentials, admitting ``operators`` to command it, and this process's
+    session reaches it with ``operator_tls``."""
     port = port or free_loopback_port()
     stem = name or f"daemon_{port}"
-    config = write_config(tmp / f"{stem}.yaml", sim.robot, listen=port, extra=config_yaml)
+    config = write_config(tmp / f"{stem}.yaml", sim.robot, listen=port, extra=config_yaml, tls=tls, operators=operators)
     stderr_path = tmp / f"{stem}.err"
     command = [sys.executable, "-m", "goatd", "run", "--config", str(config),
                "--motor-port", sim.motor_port, "--imu-port", sim.imu_port]  # fmt: skip
     with ExitStack() as stack:
-        session = operator_session(port, *(() if sim.port is None else (sim.port,)))
+        sim_ports = () if sim.port is None else (sim.port,)
+        if tls is None:
+            session = operator_session(port, *sim_ports)
+        else:
+            session = operator_session(*sim_ports, tls=operator_tls, tls_ports=(port,))
         stack.callback(session.close)
         messages = Messages(session, sim.robot, ("state", *(t for t in topics if t != "state")), keep)
         stack.callback(messages.close)

@@ -326,10 +326,9 @@ class DynamixelBus(MotorBus):
             for motor_id in self.motor_ids:
                 status = self._read(motor_id, "hardware_error_status")
                 if status:
-                    # A late reply to an earlier one-byte read (the firmware version, 46 = 0x2E) has the same
-                    # length and cannot be told apart; a real hardware error stays set until a reboot, so it
-                    # must read the same again after the line has been resynchronised.
-                    self._link.suspect_late_reply()
+                    # A real hardware error stays set until a reboot: confirm it after resynchronising with the
+                    # motor (the link already does after any failure; this guards a fault no failure showed).
+                    self._link.suspect_late_reply([motor_id])
                     status = self._read(motor_id, "hardware_error_status")
                 if status:
                     raise MotorHardwareError(motor_id, status, hardware_error_names(status))

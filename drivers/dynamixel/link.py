@@ -79,6 +79,12 @@ _PING_DATA_SIZE = 3
 """A ping's status packet carries the model number (2 bytes) and the firmware version."""
 _READ_PARAMS = 4
 """Start address and data length (2 bytes each): a Read's parameters, and what precedes a Sync Read's IDs."""
+SYNC_READ_ADDRESS = 0
+SYNC_READ_SIZES = (11, 12, 13, 14)
+"""The resynchronising read after a lost reply (:meth:`MotorLink._resynchronise`): the control table from address
+0 (model number up to the protocol type, all defined on an XM430) in lengths no other request of goatd's uses
+(replies of 1, 2, 3 or 4 bytes, and 10 for the present-state block), taken in turn so that one resynchronising
+read is not taken for the one before it either."""
 
 
 class SyncWriter:
@@ -131,6 +137,9 @@ class MotorLink:
         self._quiet_s = 2.0 * latency_timer_s + reply_margin_s
         self._max_discard_s = max(_MAX_DISCARD_S, 3.0 * self._quiet_s)
         self._reply_may_be_late = False
+        self._suspect: set[int] = set()
+        """Motors whose reply to a failed request may still come: resynchronised before their next transaction."""
+        self._sync_reads = 0
         self._latency_timer_s = latency_timer_s
         self._reply_margin_s = reply_margin_s
         self.last_sent_s: dict[int, float] = {}
@@ -305,9 +314,11 @@ class MotorLink:
         )
         return self.resync_cost_s() + self._reply_timeout_s(request, reply)
 
-    def suspect_late_reply(self) -> None:
-        """Resynchronise before the next transaction as after a failure: the caller has a reply it doubts."""
+    def suspect_late_reply(self, motor_ids: Sequence[int] = ()) -> None:
+        """Resynchronise before the next transaction as after a failure: the caller has a reply it doubts (from
+        ``motor_ids``, whose next single-motor transaction first waits for a reply that only it can get)."""
         self._reply_may_be_late = True
+        self._suspect.update(motor_ids)
 
     def resync_cost_s(self) -> float:
         """The longest the next transaction may first wait for a quiet line, after a lost or garbled reply (else 0)."""
@@ -331,11 +342,17 @@ class MotorLink:
             with self._sdk_guard(motor_ids, what):
                 if self._reply_may_be_late:
                     self._discard_late_replies()
+                if isinstance(motor_ids, int) and motor_ids in self._suspect:
+                    self._resynchronise(motor_ids)
                 yield
         except DriverError as exc:
             self.counters.errors[type(exc).__name__] += 1
             if isinstance(exc, MotorNoReply | MotorCorruptReply):
                 self._reply_may_be_late = True
+                if isinstance(motor_ids, int):
+                    # A group's late replies are told apart by their ID or length (no single request matches
+                    # them); a single request's are not: the motor's next transaction resynchronises first.
+                    self._suspect.add(motor_ids)
             raise
 
     def _discard_late_replies(self) -> None:
@@ -361,6 +378,34 @@ class MotorLink:
                 self.port.setPacketTimeoutMillis(quiet_ms)
         if dropped:
             log.debug("%s: dropped %d late bytes before the next request", self.port_name, dropped)
+
+    def _resynchronise(self, motor_id: int) -> None:
+        """Wait for the reply to a request only this one can have, before the motor's next transaction.
+
+        Protocol 2.0 has no sequence numbers, and the quiet line that :meth:`_discard_late_replies` waits for does not
+        prove a late reply is not still on its way (a USB adapter holding it, a motor slowed down). A motor answers in
+        order, though: once the reply to a read of a length nothing else asks for has come, every older reply of
+        that motor has come before it, and was dropped for its length. So a late one-byte reply can never be taken
+        for the next one-byte read (a firmware version read as a hardware error), nor a late acknowledgement for
+        the next write's. Costs one short read, only after a failure."""
+        size = SYNC_READ_SIZES[self._sync_reads % len(SYNC_READ_SIZES)]
+        self._sync_reads += 1
+        ph, what = self.packet_handler, f"resynchronising read ({size} bytes)"
+        self.check(ph.readTx(self.port, motor_id, SYNC_READ_ADDRESS, size), motor_id, what)
+        expected_length = size + STATUS_LENGTH_OVERHEAD
+        while True:
+            rx, result = ph.rxPacket(self.port, False)
+            if result == COMM_RX_TIMEOUT or len(rx) <= STATUS_LENGTH_INDEX + 1:
+                raise MotorNoReply(motor_id, f"no status packet to the {what}")
+            length = rx[STATUS_LENGTH_INDEX] | rx[STATUS_LENGTH_INDEX + 1] << 8
+            if rx[STATUS_ID_INDEX] == motor_id and length == expected_length:
+                self.check(result, motor_id, what)
+                break
+            self._stray(rx, what)
+            if self.port.isPacketTimeout():
+                raise MotorNoReply(motor_id, f"no status packet to the {what} (only stray packets until the deadline)")
+        self._suspect.discard(motor_id)
+        self.counters.resyncs += 1
 
     def _stray(self, rx: Sequence[int], what: str) -> None:
         self.counters.stray_packets += 1

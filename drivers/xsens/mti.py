@@ -90,6 +90,15 @@ class XsensMti(Imu):
     def start(self) -> None:
         if self._serial is not None or self._closed:
             raise RuntimeError("XsensMti.start() may be called once")
+        self._bring_up()
+        self._thread = threading.Thread(target=self._read_loop, name=f"imu-reader:{self._settings.port}", daemon=True)
+        self._thread.start()
+
+    def latest(self) -> ImuSample | None:
+        return self._latest
+
+    def _bring_up(self) -> None:
+        """Open the port, configure the device and switch to blocking reads; on failure the port is released."""
         self._serial = self._open()
         try:
             if self._settings.configure:
@@ -103,11 +112,6 @@ class XsensMti(Imu):
         except BaseException:
             self._release_port()
             raise
-        self._thread = threading.Thread(target=self._read_loop, name=f"imu-reader:{self._settings.port}", daemon=True)
-        self._thread.start()
-
-    def latest(self) -> ImuSample | None:
-        return self._latest
 
     def stats(self) -> ImuStats:
         with self._lock:
@@ -285,15 +289,8 @@ class XsensMti(Imu):
         wait_s = REOPEN_FIRST_S
         while not self._stop.wait(wait_s):
             try:
-                self._serial = self._open()
-                if self._settings.configure:
-                    self._configure()
-                    with self._lock:
-                        self._publish(self._after_ack, time.monotonic())
-                with self._port_errors("switching to blocking reads"):
-                    self._serial.timeout = None
+                self._bring_up()
             except DriverError as exc:
-                self._release_port()
                 _log.debug("%s: reopening failed: %s", self._settings.port, exc)
                 wait_s = min(REOPEN_MAX_S, 2.0 * wait_s)
                 continue

@@ -10,6 +10,10 @@ daemon listens on the fixed loopback port ``--port`` (default 7450), so that a r
 config, ``sub.yaml`` in ``--dir`` (default ``/tmp/goatd-demo``, which also holds the children's configs and
 stderr logs), works for every run; the demo prints the command that uses it. Ctrl-C (or ``--seconds``) stops
 the operator, then the daemon (wheels to zero, wheel torque off), then the simulator.
+
+As on the robot, commands are not open: the demo makes throw-away credentials for mutual TLS in ``--dir``/keys
+each run (goatd.keys: a CA, the robot's certificate, one for its operator and one for ``goatd sub``, a reader),
+and the daemon admits only the operator's certificate to command it.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from goatd.commands.signals import stop_event
 
 if TYPE_CHECKING:
     from bench.sim.rig import Daemon
+    from goatd.zenoh_session import TlsSettings
 
 ROBOT = "demo"
 DEFAULT_PORT = 7450
@@ -87,6 +92,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.sim.rig import loopback_yaml
+    from goatd.keys import KeysError, robot_and_operators
+    from goatd.zenoh_session import TlsSettings
 
     if not args.seconds > 0:
         print("goatd demo: --seconds must be positive", file=sys.stderr)
@@ -101,21 +108,27 @@ def run(args: argparse.Namespace) -> int:
     sub_config = args.dir / "sub.yaml"
     try:
         args.dir.mkdir(parents=True, exist_ok=True)
+        keys = robot_and_operators(args.dir / "keys", ROBOT, ["operator", "viewer"], overwrite=True)
+        credentials = {
+            name: TlsSettings(ca=str(c.ca), certificate=str(c.certificate), private_key=str(c.private_key))
+            for name, c in keys.items()
+        }
         sub_config.write_text(
             f"# goatd sub --config {sub_config}: watch goatd demo (robot {ROBOT}, daemon on 127.0.0.1:{args.port})\n"
-            + loopback_yaml(ROBOT, connect=(args.port,))
+            + loopback_yaml(ROBOT, tls=credentials["viewer"], tls_connect=(args.port,))
         )
-    except OSError as exc:
-        print(f"goatd demo: cannot write {sub_config} ({exc.strerror}); choose another --dir", file=sys.stderr)
+    except (OSError, KeysError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) else str(exc)
+        print(f"goatd demo: cannot write {sub_config} and its keys ({reason}); choose another --dir", file=sys.stderr)
         return 2
     _introduce(args, sub_config)
     # Ctrl-C in a terminal reaches the children too (one process group): they exit cleanly on SIGINT, and the
     # rig's SIGTERM then finds them gone.
     with stop_event() as stop:
-        return _run(args, stop)
+        return _run(args, stop, credentials)
 
 
-def _run(args: argparse.Namespace, stop: threading.Event) -> int:
+def _run(args: argparse.Namespace, stop: threading.Event, credentials: dict[str, TlsSettings]) -> int:
     from bench.sim.rig import RigError, daemon, simulator
 
     out = Status(sys.stdout)
@@ -125,7 +138,18 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         with simulator(args.dir, ROBOT, name="sim") as sim:
             out.say(f"simulated GOAT: motor bus on {sim.motor_port}, IMU on {sim.imu_port}")
             out.say("starting the daemon (goatd run: torch, the estimator, the motors' bring-up)...")
-            with daemon(args.dir, sim, topics=("state",), port=args.port, keep=1, ready=False, name="daemon") as robot:
+            with daemon(
+                args.dir,
+                sim,
+                topics=("state",),
+                port=args.port,
+                keep=1,
+                ready=False,
+                name="daemon",
+                tls=credentials["robot"],
+                operator_tls=credentials["operator"],
+                operators=["operator"],
+            ) as robot:
                 if not robot.wait_ready(stop=stop):
                     out.interrupted("stopped during bring-up")
                     return 0

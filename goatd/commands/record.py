@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from goatd.base.revision import git_revision
     from goatd.daemon import config
     from goatd.recorder import Recorder, RecordError, parse_topics
-    from goatd.zenoh_session import open_session
+    from goatd.zenoh_session import observer, open_session
 
     if args.out is None:
         print("goatd record: --out is required", file=sys.stderr)
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     with stop_event() as stop:
         meta = {"config": schema.to_dict(cfg), "topics": list(topics), "recorder_revision": git_revision()}
         # The session first: if it cannot open, no empty log is left behind to block the next try.
-        session = open_session(cfg.zenoh)
+        session = open_session(observer(cfg.zenoh))
         try:
             try:
                 writer = RobotLogWriter(

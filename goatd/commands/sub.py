@@ -187,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _watch(args: argparse.Namespace, robot_id: str, zenoh: ZenohSettings, stop: threading.Event) -> int:
     """The subscribers and the view until ``stop`` is set or ``--seconds`` have passed."""
-    from goatd.zenoh_session import key, open_session
+    from goatd.zenoh_session import key, observer, open_session
 
     out = sys.stdout
     ansi = not args.json and out.isatty()
@@ -215,7 +215,7 @@ def _watch(args: argparse.Namespace, robot_id: str, zenoh: ZenohSettings, stop: 
             dropped=inbox.dropped,
         )
 
-    session = open_session(zenoh)
+    session = open_session(observer(zenoh))
     subscribers: list[Any] = []
     try:
         subscribers = [session.declare_subscriber(key(robot_id, t), inbox.callback(t)) for t in args.topics]

@@ -39,7 +39,7 @@ from goatd.daemon.realtime import enter_realtime
 from goatd.daemon.scheduler import TickLoop, motor_names
 from goatd.daemon.telemetry import Telemetry
 from goatd.sdnotify import SdNotifier
-from goatd.zenoh_session import open_session
+from goatd.zenoh_session import ZenohSettings, listens_beyond_loopback, open_session
 from policy.export import load as load_estimator
 
 log = logging.getLogger("goatd.daemon")
@@ -103,7 +103,10 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
             initial_tendon_m=[w.tendon_length_m for w in first.winches],
             wheel_names=motor_names(bus),
         )
-        session = open_session(cfg.zenoh)
+        session = open_session(cfg.zenoh, robot_id=cfg.robot.id)
+        security = security_status(cfg.zenoh)
+        if security["commands_open"]:
+            log.error("%s", security["warning"])
         handlers = {
             "cmd/vel": lambda payload: controller.on_velocity(payload, loop.time()),
             "cmd/morph": controller.on_morph,
@@ -111,7 +114,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
             "cmd/reboot": controller.on_reboot,
         }
         config_json = json.dumps(schema.to_dict(cfg), separators=(",", ":"))
-        telemetry = Telemetry(session, cfg.robot.id, loop, handlers, config_json)
+        telemetry = Telemetry(session, cfg.robot.id, handlers, config_json)
         # Last, on this thread: every thread started so far keeps normal scheduling; the bus worker, started by
         # the first tick, inherits this one's.
         scheduling = enter_realtime(cfg.daemon.realtime_priority)
@@ -121,13 +124,14 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
             imu,
             telemetry.publish,
             notifier,
+            poll_commands=telemetry.poll_commands,
             extra_diag=lambda: {
                 "zenoh": {
                     "publish_errors": telemetry.publish_errors if telemetry else 0,
-                    "flood_dropped": telemetry.flood_dropped if telemetry else 0,
                     "handler_errors": telemetry.handler_errors if telemetry else 0,
                 },
                 "scheduling": scheduling,
+                "security": security,
             },
         )
         # Start-up garbage (torch, the model, zenoh) is never collected again: keep the collector off it.
@@ -154,6 +158,23 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
         notifier.close()
     log.info("stopped")
     return 0
+
+
+def security_status(settings: ZenohSettings) -> dict[str, Any]:
+    """diag's ``security``: how peers are authenticated, and whether anyone who reaches the robot can command it."""
+    mode = settings.authentication
+    commands_open = mode == "open" and listens_beyond_loopback(settings)
+    warning = None
+    if commands_open:
+        warning = (
+            "COMMANDS ARE OPEN: no zenoh.tls or zenoh.usrpwd, and the session is reachable beyond loopback "
+            "(listen "
+            + (", ".join(settings.listen) or "zenoh's default: every interface")
+            + (", multicast scouting on" if settings.multicast_scouting else "")
+            + "): any peer on the network can drive this robot. Run goatd keys and set zenoh.tls (README, Security)."
+        )
+    return {"authentication": mode, "operators": list(settings.operators), "commands_open": commands_open,
+            "warning": warning}  # fmt: skip
 
 
 def _first_read(bus: MotorBus) -> MotorSample:

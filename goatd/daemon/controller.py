@@ -54,6 +54,8 @@ WRITE_GAP_FRACTION = 0.75
 """Wheel goals that have not reached the motors for this fraction of their Bus Watchdog period (``motors.
 bus_watchdog_s``) may have been zeroed by it: the ramp restarts from the wheels' measured speeds, not from the last
 goal (the same margin as the driver's watchdog check: the motors' clock is not ours)."""
+REJECTIONS_LOGGED = 10
+"""Rejected commands logged in full per key before the log thins out to one in a thousand."""
 WINCH_WRITE_EPS_M = 1e-5
 """A winch goal that moved less than this (0.01 mm, below one encoder pulse on the spool) is not rewritten."""
 
@@ -174,7 +176,12 @@ class Controller:
     def _reject(self, topic: str, exc: Exception) -> None:
         self.commands.rejected[topic] += 1
         self.commands.last_rejection = f"{topic}: {exc}"
-        log.warning("rejected %s: %s", topic, exc)
+        n = self.commands.rejected[topic]
+        # A line each for the first few, then one in a thousand: a fuzzing peer must not fill the journal (diag
+        # counts every one).
+        if n <= REJECTIONS_LOGGED or n % 1000 == 0:
+            suppressed = "; further rejections on this key logged once per 1000" if n == REJECTIONS_LOGGED else ""
+            log.warning("rejected %s (%d so far): %s%s", topic, n, exc, suppressed)
 
     # --- the tick -----------------------------------------------------------------------------------------------
 

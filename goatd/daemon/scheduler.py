@@ -2,8 +2,9 @@
 
 :class:`TickLoop` ticks on absolute deadlines ``t0 + k·T`` of a monotonic clock. A tick that ends past the next
 deadline is an overrun: the deadlines already past are skipped (no burst of catch-up ticks) and the loop stays on
-its grid. Each tick: collect the previous write's outcome, read the motors, step the controller, hand the goals to
-the bus thread, publish ``state`` and ``sensors``, ping the systemd watchdog; ``diag`` once a second.
+its grid. Each tick: take the commands that arrived since the last one, collect the previous write's outcome,
+read the motors, step the controller, hand the goals to the bus thread, publish ``state`` and ``sensors``, ping
+the systemd watchdog; ``diag`` once a second.
 
 The motor bus is synchronous, so every bus call runs on one worker thread: the bus is not thread-safe, and one
 thread keeps the read, the write and the occasional health query in order. The loop waits for the read at most
@@ -124,6 +125,7 @@ class TickLoop:
         publish: Publish,
         notifier: Watchdog,
         *,
+        poll_commands: Callable[[], object] = lambda: None,
         extra_diag: Callable[[], Mapping[str, Any]] = dict,
         clock: Clock | None = None,
         worker: concurrent.futures.Executor | None = None,
@@ -136,6 +138,8 @@ class TickLoop:
         self.publish = publish
         self.notifier = notifier
         self.extra_diag = extra_diag
+        self.poll_commands = poll_commands
+        """Hands the commands that arrived since the last tick to the controller (goatd.daemon.telemetry)."""
         self.clock: Clock = clock if clock is not None else SystemClock()
         self.worker = (
             worker
@@ -207,6 +211,7 @@ class TickLoop:
         stats = self.stats
         clock = self.clock
         stats.ticks += 1
+        self.poll_commands()
         self._collect_write()
         imu_lost = self._check_devices(start)
         sample, fault = await self._read(start)

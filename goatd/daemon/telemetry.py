@@ -8,19 +8,20 @@ Keys, all under ``goat/<robot.id>/``:
 * ``cmd/vel``, ``cmd/morph``, ``cmd/reset``, ``cmd/reboot``: subscribed (their schemas: goatd.daemon.commands);
 * ``alive``: a liveliness token; ``config``: a queryable answering the resolved config as JSON.
 
-Zenoh runs callbacks on its own threads. A command callback only copies the payload and hands it to the event
-loop with ``call_soon_threadsafe``; parsing, validation and counting happen on the loop, so there is never a
-lock between zenoh's threads and the tick. At most ``MAX_PENDING_COMMANDS`` wait for the loop at a time: a flood
-beyond that is dropped and counted (``flood_dropped``) in zenoh's thread, so it can fill neither memory nor the
-loop's time between ticks. A handler that raises (a bug: parsing maps every bad payload to a rejection) is
-counted and logged in one line, and the loop goes on.
+Commands are not callbacks. Each ``cmd/*`` subscriber holds its samples in a zenoh ring (``RingChannel``, in
+zenoh's own Rust code, ``COMMAND_RING`` deep), and the loop takes them out at the start of each tick
+(:meth:`Telemetry.poll_commands`): parsing, validation and counting happen on the loop, with no lock between zenoh's
+threads and the tick. So a flood of commands costs the loop at most ``COMMAND_RING`` per key per tick and costs
+Python nothing at all in between: the ring keeps the newest and drops the oldest without calling into the
+interpreter (a callback per sample held the GIL for each one; 20 000 in a burst starved the tick until the
+motors' watchdog stopped the wheels). Those the ring drops are not counted, as zenoh does not say; the newest
+command, the one that matters, is never among them. A handler that raises (a bug: parsing maps every bad
+payload to a rejection) is counted and logged in one line, and the loop goes on.
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
-import threading
 from collections.abc import Callable, Mapping
 from typing import Any, Final
 
@@ -33,8 +34,10 @@ from goatd.zenoh_session import key
 log = logging.getLogger("goatd.daemon")
 
 PUBLISHED: Final = ("state", "sensors", "diag")
-MAX_PENDING_COMMANDS: Final = 64
-"""Commands handed to the loop and not yet handled; an operator sends a few per tick at most."""
+COMMAND_RING: Final = 64
+"""Commands kept per key between two ticks. An operator sends one or two per tick; the rest is room for a valid
+command to survive a burst of garbage on its key (a peer fuzzing cmd/vel at 2 kHz sends ~100 per 20 Hz tick).
+The worst a flood can cost a tick is this many parses per key, ~25 µs each."""
 
 
 def dumps(message: Mapping[str, Any]) -> str:
@@ -49,22 +52,14 @@ class Telemetry:
         self,
         session: zenoh.Session,
         robot_id: str,
-        loop: asyncio.AbstractEventLoop,
         handlers: Mapping[str, Callable[[bytes], None]],
         config_json: str,
     ) -> None:
         self.robot_id = robot_id
-        self._loop = loop
         self._config_json = config_json
-        self.dropped_callbacks = 0
-        """Commands that arrived while the loop was closing (not delivered)."""
         self.publish_errors = 0
-        self.flood_dropped = 0
-        """Commands dropped because MAX_PENDING_COMMANDS were already waiting for the loop."""
         self.handler_errors = 0
         """Commands whose handler raised (logged; a bug, never a bad payload)."""
-        self._pending = 0
-        self._pending_lock = threading.Lock()
         self._publishers = {
             name: session.declare_publisher(
                 key(robot_id, name),
@@ -75,7 +70,11 @@ class Telemetry:
             for name in PUBLISHED
         }
         self._subscribers = [
-            session.declare_subscriber(key(robot_id, suffix), self._forwarder(handlers[suffix])) for suffix in COMMANDS
+            (
+                session.declare_subscriber(key(robot_id, suffix), zenoh.handlers.RingChannel(COMMAND_RING)),
+                handlers[suffix],
+            )
+            for suffix in COMMANDS
         ]
         self._queryable = session.declare_queryable(key(robot_id, "config"), self._on_config_query)
         self._token = session.liveliness().declare_token(key(robot_id, "alive"))
@@ -91,7 +90,7 @@ class Telemetry:
 
     def close(self) -> None:
         """Undeclare everything (subscribers first, so no callback reaches a closing loop)."""
-        for subscriber in self._subscribers:
+        for subscriber, _ in self._subscribers:
             subscriber.undeclare()  # type: ignore[no-untyped-call]
         self._subscribers.clear()
         self._queryable.undeclare()  # type: ignore[no-untyped-call]
@@ -100,28 +99,20 @@ class Telemetry:
             publisher.undeclare()  # type: ignore[no-untyped-call]
         self._publishers.clear()
 
-    def _forwarder(self, handler: Callable[[bytes], None]) -> Callable[[zenoh.Sample], None]:
-        def on_sample(sample: zenoh.Sample) -> None:
-            # A zenoh thread: copy the bytes and leave; the loop does the rest.
-            with self._pending_lock:
-                if self._pending >= MAX_PENDING_COMMANDS:
-                    self.flood_dropped += 1
-                    return
-                self._pending += 1
-            payload = sample.payload.to_bytes()
-            try:
-                self._loop.call_soon_threadsafe(self._deliver, handler, payload)
-            except RuntimeError:  # the loop is closed: we are shutting down
-                self.dropped_callbacks += 1
-                with self._pending_lock:
-                    self._pending -= 1
-
-        return on_sample
+    def poll_commands(self) -> int:
+        """Hand every command held since the last call to its key's handler, on the caller's thread (the loop's, at
+        the start of a tick); at most COMMAND_RING per key. Returns how many were handled."""
+        handled = 0
+        for subscriber, handler in self._subscribers:
+            for _ in range(COMMAND_RING):
+                sample = subscriber.try_recv()
+                if sample is None:
+                    break
+                handled += 1
+                self._deliver(handler, sample.payload.to_bytes())
+        return handled
 
     def _deliver(self, handler: Callable[[bytes], None], payload: bytes) -> None:
-        # On the loop.
-        with self._pending_lock:
-            self._pending -= 1
         try:
             handler(payload)
         except Exception as exc:
