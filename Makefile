@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long lint typecheck bench faults data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench faults soak data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ test-long: $(STAMP)
 # reports/faults/ and the README's table. --strict: exit 1 on a missed row.
 faults: $(STAMP)
 	$(BIN)/python -m bench.faults
+
+# One hour at 100 Hz with a fault every few seconds: memory growth, overruns, recovery (reports/soak/).
+soak: $(STAMP)
+	$(BIN)/python -m bench.soak --minutes 60
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

@@ -48,6 +48,7 @@ from bench.sim.rig import (
     Operator,
     RigError,
     daemon,
+    loopback_keys,
     operator_session,
     simulator,
     write_config,
@@ -58,7 +59,6 @@ from goatd.base import jsonsafe
 from goatd.base.formats.robot_log import read_robot_log
 from goatd.base.layout import WHEELS
 from goatd.daemon import config
-from goatd.keys import robot_and_operators
 from goatd.zenoh_session import TlsSettings, key
 
 ROBOT = "faults"
@@ -364,20 +364,11 @@ FAULTS: tuple[Fault, ...] = (
 # --- running one ----------------------------------------------------------------------------------------------
 
 
-def _keys(tmp: Path) -> dict[str, TlsSettings]:
-    made = robot_and_operators(tmp / "keys", ROBOT, ["operator", "reader"], hosts=("127.0.0.1", "localhost"))
-    made["stranger"] = robot_and_operators(tmp / "other_ca", ROBOT, ["operator"])["operator"]
-    return {
-        name: TlsSettings(ca=str(c.ca), certificate=str(c.certificate), private_key=str(c.private_key))
-        for name, c in made.items()
-    }
-
-
 @contextmanager
 def _rig(tmp: Path, fault: Fault) -> Iterator[Run]:
     """The robot as shipped: the daemon behind mutual TLS, admitting its operator to command it; the recorder
     with a reader's certificate; this process's observing session with the operator's."""
-    keys = _keys(tmp)
+    keys = loopback_keys(tmp)
     with ExitStack() as stack:
         sim = stack.enter_context(simulator(tmp, ROBOT))
         run_daemon = stack.enter_context(

@@ -13,10 +13,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.dynamixel.control_table import REGISTERS
-from drivers.dynamixel.link import MotorLink
-from drivers.dynamixel.protocol import build_status
-from drivers.errors import DriverError
+from drivers.dynamixel.control_table import REGISTERS, Instruction
+from drivers.dynamixel.link import SYNC_READ_ADDRESS, SYNC_READ_SIZES, MotorLink
+from drivers.dynamixel.protocol import Packet, PacketParser, build_status
+from drivers.errors import DriverError, FrameError
 from drivers.fake.pty import PtyPort
 
 MOTOR_ID = 7
@@ -27,11 +27,14 @@ pytestmark = pytest.mark.timeout(120)
 
 
 class ScriptedMotor:
-    """Answers every request with the next scripted bytes (empty: stays silent)."""
+    """Answers every request with the next scripted bytes (empty: stays silent), except the link's
+    resynchronising read after a failure (drivers.dynamixel.link.SYNC_READ_SIZES), which it answers as a motor
+    would: the hostile bytes are for the read under test, not for the handshake that follows a failed one."""
 
     def __init__(self) -> None:
         self.port = PtyPort()
         self.reply = b""
+        self._parser = PacketParser()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
@@ -39,8 +42,15 @@ class ScriptedMotor:
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
-                if self.port.read(0.02) and self.reply:
-                    self.port.write(self.reply)
+                data = self.port.read(0.02)
+                if not data:
+                    continue
+                for request in self._parser.feed(data):
+                    size = _resync_size(request)
+                    if size is not None:
+                        self.port.write(build_status(MOTOR_ID, 0, bytes(size)))
+                    elif self.reply:
+                        self.port.write(self.reply)
             except DriverError:
                 return
 
@@ -65,6 +75,13 @@ def rig() -> Iterator[tuple[ScriptedMotor, MotorLink]]:
 
 
 VALID = build_status(MOTOR_ID, 0, bytes([VALUE]))
+
+
+def _resync_size(request: Packet | FrameError) -> int | None:
+    if not isinstance(request, Packet) or request.instruction != Instruction.READ or len(request.params) != 4:
+        return None
+    address, size = int.from_bytes(request.params[:2], "little"), int.from_bytes(request.params[2:], "little")
+    return size if address == SYNC_READ_ADDRESS and size in SYNC_READ_SIZES else None
 
 
 def _damage(data: bytes, cut: int | None, flips: list[tuple[int, int]]) -> bytes:

@@ -35,6 +35,7 @@ from bench.sim.process import sim_in_subprocess
 from drivers.errors import PortError
 from drivers.fake.process import terminate
 from goatd.base.errors import GoatdError
+from goatd.keys import robot_and_operators
 from goatd.zenoh_session import TlsSettings, ZenohSettings, free_loopback_port, key, open_session
 
 HOST = "127.0.0.1"
@@ -47,6 +48,17 @@ POLL_S = 0.02
 
 Command = tuple[float, float]
 """(forward m/s, yaw rad/s), as ``cmd/vel`` carries them."""
+
+
+def loopback_keys(tmp: Path) -> dict[str, TlsSettings]:
+    """Mutual-TLS credentials for a rig on 127.0.0.1 (goatd.keys, in ``tmp``/keys): ``robot``, ``operator``,
+    ``reader``, and ``stranger``, the operator's name from another CA."""
+    made = robot_and_operators(tmp / "keys", "rig", ["operator", "reader"], hosts=("127.0.0.1", "localhost"))
+    made["stranger"] = robot_and_operators(tmp / "other_ca", "rig", ["operator"])["operator"]
+    return {
+        name: TlsSettings(ca=str(c.ca), certificate=str(c.certificate), private_key=str(c.private_key))
+        for name, c in made.items()
+    }
 
 
 class RigError(GoatdError):
