@@ -324,12 +324,9 @@ class DynamixelBus(MotorBus):
         self._require_open()
         try:
             for motor_id in self.motor_ids:
+                # No second read to rule out a late one-byte reply: after any failed request the link resynchronises
+                # with the motor before its next transaction (MotorLink._resynchronise).
                 status = self._read(motor_id, "hardware_error_status")
-                if status:
-                    # A real hardware error stays set until a reboot: confirm it after resynchronising with the
-                    # motor (the link already does after any failure; this guards a fault no failure showed).
-                    self._link.suspect_late_reply([motor_id])
-                    status = self._read(motor_id, "hardware_error_status")
                 if status:
                     raise MotorHardwareError(motor_id, status, hardware_error_names(status))
         finally:

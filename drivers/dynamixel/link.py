@@ -314,12 +314,6 @@ class MotorLink:
         )
         return self.resync_cost_s() + self._reply_timeout_s(request, reply)
 
-    def suspect_late_reply(self, motor_ids: Sequence[int] = ()) -> None:
-        """Resynchronise before the next transaction as after a failure: the caller has a reply it doubts (from
-        ``motor_ids``, whose next single-motor transaction first waits for a reply that only it can get)."""
-        self._reply_may_be_late = True
-        self._suspect.update(motor_ids)
-
     def resync_cost_s(self) -> float:
         """The longest the next transaction may first wait for a quiet line, after a lost or garbled reply (else 0)."""
         return self._max_discard_s if self._reply_may_be_late else 0.0

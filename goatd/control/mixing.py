@@ -158,6 +158,17 @@ def to_wheels(left_m_s: float, right_m_s: float) -> tuple[float, float, float, f
     return fl, rl, rr, fr
 
 
+def to_sides(wheels_m_s: Sequence[float]) -> tuple[float, float]:
+    """The inverse of :func:`to_wheels` for measured rim speeds (WHEELS order): each side's wheels averaged;
+    a side whose mean is not finite reads 0."""
+    means = []
+    for name in ("left", "right"):
+        speeds = [v for v, side in zip(wheels_m_s, WHEEL_SIDES, strict=True) if side == name]
+        mean = sum(speeds) / len(speeds)
+        means.append(mean if math.isfinite(mean) else 0.0)
+    return means[0], means[1]
+
+
 @dataclass(frozen=True, slots=True)
 class ClampedCommand:
     lin_m_s: float

@@ -26,7 +26,6 @@ between ticks (``on_velocity`` and the others, called on the loop's thread) and 
 from __future__ import annotations
 
 import logging
-import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,7 +37,7 @@ import numpy.typing as npt
 from drivers.interfaces import ImuSample, MotorSample
 from goatd.control import ControlError
 from goatd.control.heading import HEADING_OFF
-from goatd.control.mixing import WHEEL_SIDES, RateLimiter, WheelMixer
+from goatd.control.mixing import RateLimiter, WheelMixer, to_sides
 from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid
 from goatd.control.settings import rim_speed_limit_m_s
 from goatd.daemon.commands import CommandRejected, parse, parse_morph, parse_reboot, parse_velocity, short
@@ -272,7 +271,7 @@ class Controller:
             if resume:
                 assert motors is not None
                 self.pid.reset()
-                self.mixer.reset(*measured_sides_m_s(motors))
+                self.mixer.reset(*to_sides([w.velocity_m_s for w in motors.wheels]))
                 dt_s = min(dt_s, c.period_s)  # one period's step from the reading, not a stall's worth
             if stop:
                 self.pid.reset()
@@ -332,14 +331,3 @@ class Controller:
         self._reset_requested = False
         self.pid.reset()  # its memory came from the old hidden state's estimates
         log.info("estimator hidden state reset (%s)", why)
-
-
-def measured_sides_m_s(motors: MotorSample) -> tuple[float, float]:
-    """(left, right) rim speeds the motors report, each side's wheels averaged (m/s, forward positive)."""
-
-    def side(name: str) -> float:
-        speeds = [w.velocity_m_s for w, s in zip(motors.wheels, WHEEL_SIDES, strict=True) if s == name]
-        mean = sum(speeds) / len(speeds)
-        return mean if math.isfinite(mean) else 0.0
-
-    return side("left"), side("right")

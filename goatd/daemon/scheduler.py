@@ -165,7 +165,8 @@ class TickLoop:
         self._write_ok_s: float | None = None
         """When the latest wheel goals reached the motors (monotonic s); None before the first (set on the bus
         thread: one float, read whole on the loop's)."""
-        self.bus_link = Reconnect(give_up_s=controller.cfg.daemon.device_lost_exit_s)
+        self.device_lost_exit_s = controller.cfg.daemon.device_lost_exit_s
+        self.bus_link = Reconnect(give_up_s=self.device_lost_exit_s)
         self._reopen_job: concurrent.futures.Future[None] | None = None
         self._imu_lost_logged = False
         self._last_timing: dict[str, float] | None = None
@@ -268,8 +269,8 @@ class TickLoop:
             return False
         if not self._imu_lost_logged:
             self._imu_lost_logged = True
-            log.error("IMU lost; the driver is reopening it (wheels stop; exit after %g s)", self.bus_link.give_up_s)
-        if now_s - since > self.bus_link.give_up_s:
+            log.error("IMU lost; the driver is reopening it (wheels stop; exit after %g s)", self.device_lost_exit_s)
+        if now_s - since > self.device_lost_exit_s:
             raise DaemonError(
                 f"the IMU {self.controller.cfg.imu.port} has been gone for {now_s - since:.1f} s "
                 f"(daemon.device_lost_exit_s): {self.imu.error}"
