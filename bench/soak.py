@@ -8,7 +8,9 @@ burst of malformed or flooded commands, a pause in the commands, a SIGSTOP of th
 recovered when, within ``RECOVERY_S`` of its clearing, ``state`` arrives with no fault at all.
 
 Measured:
-- the daemon's resident memory (``VmRSS``), every ``RSS_EVERY_S``: growth after ``WARMUP_S`` (target < 1 MB);
+- the daemon's resident memory (``VmRSS``), every ``RSS_EVERY_S``: growth after ``WARMUP_S`` (target < 1 MB), and
+  beside it what ``diag.process`` says of the Python heap (allocator blocks; tracemalloc's bytes when the daemon
+  runs under ``--env PYTHONTRACEMALLOC=1``), so a growth can be placed in Python objects or in native memory;
 - ``diag.loop`` overruns and lateness;
 - faults injected and recovered.
 
@@ -30,6 +32,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from bench.faults import LINK_YAML
 from bench.sim.rig import Daemon, Operator, RigError, daemon, loopback_keys, operator_session, simulator
@@ -142,6 +146,17 @@ class Report:
     unrecovered: list[str] = field(default_factory=list)
     rss_kb: list[tuple[float, int]] = field(default_factory=list)
     rss_growth_after_warmup_kb: int | None = None
+    rss_slope_kb_per_h: float | None = None
+    """Least-squares slope of RSS after warm-up: less at the mercy of one sample than last minus first."""
+    process: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    """``diag.process`` at each RSS sample."""
+    py_blocks_growth_after_warmup: int | None = None
+    traced_growth_after_warmup_kb: int | None = None
+    malloc_in_use_growth_after_warmup_kb: int | None = None
+    malloc_heap_growth_after_warmup_kb: int | None = None
+    faults: bool = True
+    env: dict[str, str] = field(default_factory=dict)
+    warmup_s: float = WARMUP_S
     overruns: int | None = None
     skipped_deadlines: int | None = None
     ticks: int | None = None
@@ -159,9 +174,19 @@ def _rss_kb(pid: int) -> int | None:
     return None
 
 
-def soak(seconds: float, seed: int, tmp: Path) -> Report:
+def soak(
+    seconds: float,
+    seed: int,
+    tmp: Path,
+    *,
+    faults: bool = True,
+    env: dict[str, str] | None = None,
+    warmup_s: float = WARMUP_S,
+) -> Report:
+    """``faults`` off: the operator alone, to tell the faults' share of a growth from the loop's own; ``env`` added
+    to the daemon's environment (``MALLOC_ARENA_MAX=2``, ``PYTHONTRACEMALLOC=1``)."""
     keys = loopback_keys(tmp)
-    report = Report(seconds=seconds, rate_hz=100.0)
+    report = Report(seconds=seconds, rate_hz=100.0, faults=faults, env=dict(env or {}), warmup_s=warmup_s)
     rng = random.Random(seed)
     with (
         simulator(tmp, ROBOT) as sim,
@@ -174,6 +199,7 @@ def soak(seconds: float, seed: int, tmp: Path) -> Report:
             tls=keys["robot"],
             operator_tls=keys["operator"],
             operators=["operator"],
+            env=env,
         ) as run,
     ):
         assert sim.port is not None
@@ -191,8 +217,11 @@ def soak(seconds: float, seed: int, tmp: Path) -> Report:
                     rss = _rss_kb(run.process.pid)
                     if rss is not None:
                         report.rss_kb.append((round(now - started, 1), rss))
+                    latest = run.messages.latest("diag")
+                    if latest is not None and "process" in latest:
+                        report.process.append((round(now - started, 1), latest["process"]))
                     next_rss += RSS_EVERY_S
-                if now >= next_fault and now + FAULT_EVERY_S < end:
+                if faults and now >= next_fault and now + FAULT_EVERY_S < end:
                     _one_fault(state, rng.choice(FAULTS), report)
                     next_fault = time.monotonic() + FAULT_EVERY_S * rng.uniform(0.5, 1.5)
                 if run.process.poll() is not None:
@@ -210,9 +239,21 @@ def soak(seconds: float, seed: int, tmp: Path) -> Report:
         finally:
             state.operator.close()
             op_session.close()  # type: ignore[no-untyped-call]
-    after = [kb for t, kb in report.rss_kb if t >= min(WARMUP_S, seconds / 2)]
+    settled = min(warmup_s, seconds / 2)
+    after = [(t, kb) for t, kb in report.rss_kb if t >= settled]
     if len(after) >= 2:
-        report.rss_growth_after_warmup_kb = after[-1] - after[0]
+        report.rss_growth_after_warmup_kb = after[-1][1] - after[0][1]
+        slope_kb_per_s = float(np.polyfit([t for t, _ in after], [kb for _, kb in after], 1)[0])
+        report.rss_slope_kb_per_h = round(slope_kb_per_s * 3600.0, 1)
+    heap = [p for t, p in report.process if t >= settled]
+    if len(heap) >= 2:
+        report.py_blocks_growth_after_warmup = heap[-1]["py_blocks"] - heap[0]["py_blocks"]
+        first, last = heap[0], heap[-1]
+        if first.get("traced_kb") is not None and last.get("traced_kb") is not None:
+            report.traced_growth_after_warmup_kb = last["traced_kb"] - first["traced_kb"]
+        if first.get("malloc_in_use_kb") is not None and last.get("malloc_in_use_kb") is not None:
+            report.malloc_in_use_growth_after_warmup_kb = last["malloc_in_use_kb"] - first["malloc_in_use_kb"]
+            report.malloc_heap_growth_after_warmup_kb = last["malloc_heap_kb"] - first["malloc_heap_kb"]
     return report
 
 
@@ -242,13 +283,20 @@ def report_markdown(r: Report, *, when: str) -> str:
     lines = [
         "# Soak",
         "",
-        f"`python -m bench.soak` ({when}): {r.seconds / 60:.0f} min at {r.rate_hz:g} Hz, a fault every "
-        f"~{FAULT_EVERY_S:g} s.",
+        f"`python -m bench.soak` ({when}): {r.seconds / 60:.0f} min at {r.rate_hz:g} Hz, "
+        + (f"a fault every ~{FAULT_EVERY_S:g} s" if r.faults else "no faults")
+        + (f", daemon environment {' '.join(f'{k}={v}' for k, v in r.env.items())}" if r.env else "")
+        + ".",
         "",
         "| figure | value | target |",
         "|---|---|---|",
         f"| daemon alive at the end | {'yes' if r.alive else 'NO'} | yes |",
-        f"| RSS growth after {WARMUP_S / 60:.0f} min warm-up | {growth} | < 1 MB |",
+        f"| RSS growth after {r.warmup_s / 60:.0f} min warm-up | {growth} | < 1 MB |",
+        f"| RSS slope after warm-up (least squares) | {r.rss_slope_kb_per_h} kB/h | |",
+        f"| Python allocator blocks, growth after warm-up | {r.py_blocks_growth_after_warmup} | |",
+        f"| tracemalloc's bytes, growth after warm-up | {r.traced_growth_after_warmup_kb} kB | |",
+        f"| malloc in use / heap held, growth after warm-up | {r.malloc_in_use_growth_after_warmup_kb} / "
+        f"{r.malloc_heap_growth_after_warmup_kb} kB | |",
         f"| RSS first / last | {rss[0][1] if rss else '–'} / {rss[-1][1] if rss else '–'} kB | |",
         f"| ticks, overruns, skipped deadlines | {r.ticks}, {r.overruns}, {r.skipped_deadlines} | |",
         f"| lateness p99 (last 2000 ticks) | {r.lateness_p99_s} s | |",
@@ -268,9 +316,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=60.0, help="how long (default 60)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=Path, default=REPORT_DIR)
+    parser.add_argument("--no-faults", action="store_true", help="the operator alone (a diagnosis of a growth)")
+    parser.add_argument("--warmup-minutes", type=float, default=WARMUP_S / 60.0)
+    parser.add_argument(
+        "--env", action="append", default=[], metavar="NAME=VALUE", help="added to the daemon's environment"
+    )
     args = parser.parse_args(argv)
+    env = dict(item.split("=", 1) for item in args.env)
     with tempfile.TemporaryDirectory(prefix="goatd-soak-") as tmp:
-        report = soak(args.minutes * 60.0, args.seed, Path(tmp))
+        report = soak(
+            args.minutes * 60.0,
+            args.seed,
+            Path(tmp),
+            faults=not args.no_faults,
+            env=env,
+            warmup_s=args.warmup_minutes * 60.0,
+        )
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "soak.md").write_text(report_markdown(report, when=when))

@@ -110,3 +110,15 @@ daemon:                        # goatd run: the estimator artefact, fault recove
   realtime_priority: 20        # SCHED_FIFO priority of the control loop (1..50, the unit's LimitRTPRIO); 0: normal; refused: normal, in diag
   estimator_gap_s: 0.25        # s; estimator steps missed this long (bus/IMU fault) reset its hidden state first
   device_lost_exit_s: 10.0     # s; motor bus or IMU gone this long (reopened meanwhile, wheels stopped): exit 1, systemd restarts
+
+bridge:                        # goatd bridge: the ROS 2 graph (rmw_zenoh) and Foxglove (README, ROS 2 and Foxglove)
+  distro: humble               # ROS 2 distribution of the graph: humble (no type hashes) or jazzy (RIHS01 hashes)
+  domain_id: 0                 # ROS_DOMAIN_ID of the graph (the first field of every rmw_zenoh key)
+  namespace: ''                # ROS namespace of the topics; '': from robot.id (goat-01 -> /goat_01)
+  node: goatd_bridge           # ROS node name the bridge appears as
+  ros_mode: peer               # the ROS graph's Zenoh session: peer or client (rmw_zenoh: peer)
+  ros_connect: [tcp/localhost:7447]  # where it connects: rmw_zenoh's router (ros2 run rmw_zenoh_cpp rmw_zenohd)
+  ros_listen: [tcp/127.0.0.1:0]  # where it listens for ROS peers (loopback, any port: peers on this machine)
+  forward_cmd_vel: true        # forward the graph's cmd_vel (geometry_msgs/Twist) to cmd/vel
+  foxglove_host: 127.0.0.1     # address of the Foxglove WebSocket server (0.0.0.0: every interface; no authentication)
+  foxglove_port: 8765          # its port (0: any free one); null: no Foxglove server

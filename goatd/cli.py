@@ -32,6 +32,7 @@ COMMANDS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("train",), "train", "train the belief-encoder estimator on a dataset and export its artefact"),
     (("record",), "record", "write the robot's Zenoh topics (state, sensors, diag, commands, mocap) to a robot log"),
     (("run",), "run", "the daemon: sensors to wheel commands every tick, telemetry and commands on Zenoh"),
+    (("bridge",), "bridge", "goatd's topics for ROS 2 (rmw_zenoh) and Foxglove; the graph's cmd_vel to the robot"),
     (("sub",), "sub", "the Zenoh telemetry subscriber: a live view of state and diag, or --json lines"),
     (("keys",), "keys", "make the CA and certificates for Zenoh mutual TLS between the robot and its operators"),
     (("demo",), "demo", "the emulated robot driven through the real drivers, no hardware needed"),

@@ -21,7 +21,9 @@ from typing import Any, Final
 
 from goatd.base.errors import GoatdError
 from goatd.base.formats import FormatError
+from goatd.base.formats.mcap_log import McapLogWriter
 from goatd.base.formats.robot_log import RobotLogWriter
+from goatd.ros.topics import TYPE_OF, Translator
 from goatd.zenoh_session import key
 
 QUEUE_SIZE: Final = 10_000
@@ -74,15 +76,21 @@ class Recorder:
         session: Any,
         robot_id: str,
         topics: Sequence[str],
-        writer: RobotLogWriter,
+        writer: RobotLogWriter | McapLogWriter,
         *,
         queue_size: int = QUEUE_SIZE,
         flush_interval_s: float = 1.0,
+        ros: Translator | None = None,
     ) -> None:
+        """``ros``: with an MCAP ``writer``, also write each sample's ROS 2 messages (goatd.ros.topics) beside it."""
         self._session = session
         self._robot_id = robot_id
         self.topics = tuple(topics)
         self._writer = writer
+        self._ros = ros if isinstance(writer, McapLogWriter) else None
+        self.ros_messages = 0
+        self.ros_errors = 0
+        """Samples written whose ROS messages could not be made (a bug in a conversion; the sample stays)."""
         self._flush_interval_s = flush_interval_s
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
         # Guards _accepting and _full_drops: a callback that passed the check has its sample queued before the
@@ -170,6 +178,22 @@ class Recorder:
             self._drop(topic, exc.message)
             return
         self.records[topic] += 1
+        if self._ros is not None:
+            self._write_ros(topic, _timestamp(data, received_s), data)
+
+    def _write_ros(self, topic: str, t: float, data: dict[str, Any]) -> None:
+        assert isinstance(self._writer, McapLogWriter) and self._ros is not None
+        ros = self._ros
+        try:
+            made = [(ros.full_name(name), TYPE_OF[name], ros.types.cdr(msg)) for name, msg in ros.messages(topic, data)]
+        except Exception as exc:  # the goatd record is written; its ROS view must not end the recording
+            self.ros_errors += 1
+            if self.ros_errors <= WARNINGS_PER_TOPIC:
+                print(f"goatd record: warning: no ROS messages for a {topic!r} sample: {exc!r}", file=sys.stderr)
+            return
+        for name, typename, cdr in made:
+            self._writer.write_ros(name, typename, ros.types.schema(typename), t, cdr)
+            self.ros_messages += 1
 
     def _drop(self, topic: str, why: str) -> None:
         self._writer.count_drop(topic)
@@ -226,8 +250,12 @@ class Recorder:
         self.dropped[topic] = self.dropped.get(topic, 0) + n
 
     def summary(self) -> dict[str, Any]:
-        return {
+        """Path, records and drops per topic; with ROS channels (MCAP) their message count and conversion errors."""
+        summary: dict[str, Any] = {
             "path": str(self._writer.path),
             "records": dict(self.records),
             "dropped": dict(sorted(self.dropped.items())),
         }
+        if self._ros is not None:
+            summary |= {"ros_messages": self.ros_messages, "ros_errors": self.ros_errors}
+        return summary

@@ -451,6 +451,7 @@ def test_every_field_of_state_and_diag_is_documented_in_the_readme(rig: Daemon) 
     quoted = re.findall(r"`([^`\n]+)`", readme)
     state = rig.wait_for("state", lambda s: s["timing"] is not None, STATE_TIMEOUT_S)
     diag = rig.wait_for("diag", lambda d: d["bus"]["health"], REACT_TIMEOUT_S)
+    assert diag["process"]["rss_kb"] > 50_000 and diag["process"]["threads"] >= 2
     missing = []
     for path in [*_field_paths(state), *_field_paths(diag)]:
         parent, _, leaf = path.rpartition(".")

@@ -1,4 +1,6 @@
-"""``goatd record``: everything the robot publishes on Zenoh, written as a robot log for the training pipeline.
+"""``goatd record``: everything the robot publishes on Zenoh, written as a robot log for the training pipeline:
+MCAP (``--out run.mcap``: goatd's JSON topics and their ROS 2 messages, for Foxglove, PlotJuggler and ``ros2 bag``
+too; goatd/base/formats/mcap_log.py) or JSON Lines (any other name; goatd/base/formats/robot_log.py).
 
 Subscribes ``goat/<robot.id>/<topic>`` for each of ``--topics`` (default: the daemon's state, sensors and diag,
 the commands cmd/vel, cmd/morph and cmd/reset, and the bench's mocap) and writes each message as a record of a
@@ -28,7 +30,11 @@ DEFAULT_TOPICS: Final = ("state", "sensors", "diag", "cmd/vel", "cmd/morph", "cm
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help=f"robot id and the zenoh section (default: {CONFIG_SEARCH})")
     # Needed, but checked in run(): tests/test_cli.py parses every command with no arguments.
-    parser.add_argument("--out", help="robot log to write, .gz for gzip-compressed (required)")
+    parser.add_argument(
+        "--out",
+        help="file to write (required): .mcap for MCAP with the ROS 2 topics too (recommended), else a robot "
+        "log in JSON Lines, .gz for gzip-compressed",
+    )
     parser.add_argument("--seconds", type=float, help="stop after this many seconds (default: SIGINT or SIGTERM)")
     parser.add_argument(
         "--topics",
@@ -40,10 +46,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from goatd.base import schema
+    from goatd.base.formats.mcap_log import McapLogWriter
     from goatd.base.formats.robot_log import RobotLogWriter
     from goatd.base.revision import git_revision
     from goatd.daemon import config
     from goatd.recorder import Recorder, RecordError, parse_topics
+    from goatd.ros.names import namespace_for
+    from goatd.ros.topics import Translator
+    from goatd.ros.types import types
     from goatd.zenoh_session import observer, open_session
 
     if args.out is None:
@@ -71,16 +81,21 @@ def run(args: argparse.Namespace) -> int:
         session = open_session(observer(cfg.zenoh))
         try:
             try:
-                writer = RobotLogWriter(
-                    out, robot_id=cfg.robot.id, source="goatd record", meta=meta, overwrite=args.overwrite
-                )
+                kind = McapLogWriter if out.suffix == ".mcap" else RobotLogWriter
+                writer = kind(out, robot_id=cfg.robot.id, source="goatd record", meta=meta, overwrite=args.overwrite)
             except FileExistsError:
                 print(f"goatd record: {out} exists; pass --overwrite to replace it", file=sys.stderr)
                 return 2
             except OSError as exc:
                 print(f"goatd record: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
                 return 1
-            recorder = Recorder(session, cfg.robot.id, topics, writer)
+            ros = Translator(
+                types(cfg.bridge.distro),
+                cfg.bridge.namespace or namespace_for(cfg.robot.id),
+                cfg.robot.id,
+                cfg.motors.wheels.radius_m,
+            )
+            recorder = Recorder(session, cfg.robot.id, topics, writer, ros=ros)
             try:
                 recorder.start()
                 keys = ", ".join(f"goat/{cfg.robot.id}/{t}" for t in topics)

@@ -35,6 +35,7 @@ from goatd.base import schema
 from goatd.daemon import DaemonError
 from goatd.daemon.config import Config
 from goatd.daemon.controller import Controller
+from goatd.daemon.process import process_stats
 from goatd.daemon.realtime import enter_realtime
 from goatd.daemon.scheduler import TickLoop, motor_names
 from goatd.daemon.telemetry import Telemetry
@@ -132,6 +133,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
                 },
                 "scheduling": scheduling,
                 "security": security,
+                "process": process_stats(),
             },
         )
         # Start-up garbage (torch, the model, zenoh) is never collected again: keep the collector off it.

@@ -17,6 +17,7 @@ from goatd.base.errors import ConfigError
 from goatd.base.schema import setting
 from goatd.control.settings import ControlSettings
 from goatd.daemon import DaemonSettings
+from goatd.ros.settings import BridgeSettings
 from goatd.zenoh_session import ZenohSettings
 
 ROBOT_ID_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}"
@@ -40,6 +41,7 @@ class Config:
     zenoh: ZenohSettings = setting(ZenohSettings, doc="the Zenoh session: telemetry out, commands in")
     control: ControlSettings = setting(ControlSettings, doc="the control loop: PID, width, limits, safety, shapes")
     daemon: DaemonSettings = setting(DaemonSettings, doc="goatd run: the estimator artefact, fault recovery")
+    bridge: BridgeSettings = setting(BridgeSettings, doc="goatd bridge: the ROS 2 graph (rmw_zenoh) and Foxglove")
 
 
 def load(path: str | Path) -> Config:

@@ -151,7 +151,7 @@ def _dumps(value: Any) -> str:
     return jsonsafe.dumps(value, sort_keys=True)
 
 
-def _encode(path: PathArg, what: str, value: Any) -> Any:
+def encode_data(path: PathArg, what: str, value: Any) -> Any:
     try:
         return jsonsafe.plain(value)
     except jsonsafe.NotJsonError as exc:
@@ -161,7 +161,7 @@ def _encode(path: PathArg, what: str, value: Any) -> Any:
 # --- writing ------------------------------------------------------------------------------------------------
 
 
-def _check_topic(path: PathArg, topic: Any) -> str:
+def check_topic(path: PathArg, topic: Any) -> str:
     if not isinstance(topic, str) or not topic or topic.startswith(("_", "/")) or topic.endswith("/"):
         raise FormatError(
             path, None, f"topic must be a non-empty key suffix not starting with '_' or '/', got {topic!r}"
@@ -206,7 +206,7 @@ class RobotLogWriter:
             raise FormatError(path, None, "flush_every_records must be >= 1 and flush_interval_s > 0")
         header_line = (
             f'{{"schema":{_dumps(SCHEMA)},"robot_id":{_dumps(robot_id)},"started_unix_s":{_dumps(float(started))},'
-            f'"source":{_dumps(source)},"meta":{_dumps(_encode(path, "meta", meta))}}}\n'
+            f'"source":{_dumps(source)},"meta":{_dumps(encode_data(path, "meta", meta))}}}\n'
         )
         self._flush_every_records = flush_every_records
         self._flush_interval_s = flush_interval_s
@@ -240,12 +240,12 @@ class RobotLogWriter:
         """Append one record. ``data`` may hold numpy values and non-finite floats (written as null)."""
         if self._closed:
             raise FormatError(self.path, None, "write() after close()")
-        _check_topic(self.path, topic)
+        check_topic(self.path, topic)
         if not is_finite_number(t):
             raise FormatError(self.path, None, f"record on {topic!r}: t must be a finite number, got {t!r}")
         if not isinstance(data, Mapping):
             raise FormatError(self.path, None, f"record on {topic!r}: data must be a mapping")
-        encoded = _encode(self.path, f"{topic} data", data)
+        encoded = encode_data(self.path, f"{topic} data", data)
         check = TOPIC_CHECKS.get(topic)
         problem = None if check is None else check(encoded)
         if problem is not None:
@@ -263,7 +263,7 @@ class RobotLogWriter:
         """Count ``n`` records of ``topic`` lost before they could be written; the footer reports them."""
         if self._closed:
             raise FormatError(self.path, None, "count_drop() after close()")
-        _check_topic(self.path, topic)
+        check_topic(self.path, topic)
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise FormatError(self.path, None, f"count_drop: n must be an integer >= 1, got {n!r}")
         self._dropped[topic] = self._dropped.get(topic, 0) + n
@@ -444,7 +444,7 @@ def _footer(path: PathArg, record: Record) -> LogFooter:
 
 
 def read_robot_log(path: PathArg) -> RobotLog:
-    """Read a whole robot log (plain or gzip).
+    """Read a whole robot log (plain, gzip, or MCAP: :func:`goatd.base.formats.mcap_log.read_mcap_log`).
 
     A missing footer is not an error: the result says ``truncated``. An unreadable *last* line (cut in the
     middle) is skipped and counted in ``torn_lines``. Anything else wrong raises :class:`FormatError` naming the
@@ -452,6 +452,11 @@ def read_robot_log(path: PathArg) -> RobotLog:
     missing a field, an invalid "sensors" record, a reserved topic, lines after the footer, or a footer whose
     record count disagrees with the file.
     """
+    # Here, not at the top: mcap_log builds on this module's records.
+    from goatd.base.formats.mcap_log import is_mcap, read_mcap_log  # noqa: PLC0415
+
+    if is_mcap(path):
+        return read_mcap_log(path)
     lines = _iter_lines(path)
     first = next(lines, None)
     if first is None:

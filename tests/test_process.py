@@ -1,0 +1,44 @@
+"""``diag.process``: the daemon's memory, Python's share of it and its threads."""
+
+from __future__ import annotations
+
+import threading
+import tracemalloc
+
+from goatd.daemon.process import process_stats, rss_kb
+
+
+def test_rss_is_this_process_resident_memory_in_kb() -> None:
+    with open("/proc/self/status") as status:
+        vmrss = next(int(line.split()[1]) for line in status if line.startswith("VmRSS:"))
+    assert abs(rss_kb() - vmrss) < 0.1 * vmrss + 4096  # type: ignore[operator]
+
+
+def test_python_blocks_follow_python_allocations() -> None:
+    before = process_stats()["py_blocks"]
+    held = [object() for _ in range(50_000)]
+    assert process_stats()["py_blocks"] >= before + 40_000
+    del held
+
+
+def test_threads_counted_and_tracing_reported_only_when_on() -> None:
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)
+    worker.start()
+    try:
+        stats = process_stats()
+        assert stats["threads"] >= 2
+    finally:
+        stop.set()
+        worker.join()
+    was_tracing = tracemalloc.is_tracing()
+    if not was_tracing:
+        assert process_stats()["traced_kb"] is None
+        tracemalloc.start()
+    try:
+        held = bytearray(2_000_000)
+        assert process_stats()["traced_kb"] >= 1900
+        del held
+    finally:
+        if not was_tracing:
+            tracemalloc.stop()
