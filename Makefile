@@ -131,6 +131,8 @@ install-service: install-udev
 	test -e /etc/goatd/keys/robot.pem || /opt/goatd/.venv/bin/goatd keys --out /etc/goatd/keys --group goatd \
 		--robot "$$(/opt/goatd/.venv/bin/python -c 'from goatd.daemon import config; print(config.load("/etc/goatd/goatd.yaml").robot.id)')"
 	install -m 0644 systemd/goatd.service /etc/systemd/system/goatd.service
+	# The ROS 2 / Foxglove bridge is installed, not enabled: systemctl enable --now goatd-bridge.
+	install -m 0644 systemd/goatd-bridge.service /etc/systemd/system/goatd-bridge.service
 	systemctl daemon-reload
 	systemctl enable goatd.service
 

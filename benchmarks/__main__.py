@@ -13,6 +13,7 @@ SUITES = (
     "benchmarks.sim",
     "benchmarks.policy",
     "benchmarks.daemon",
+    "benchmarks.bridge",
     "benchmarks.fuzz",
 )
 

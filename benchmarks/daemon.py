@@ -35,7 +35,7 @@ MEASURE_S = 20.0
 STAGES = ("bus", "policy", "control", "publish", "tick", "lateness")
 
 
-def _cpu_s(pid: int) -> float:
+def cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     utime, stime = int(fields[11]), int(fields[12])
     return (utime + stime) / os.sysconf("SC_CLK_TCK")
@@ -65,16 +65,16 @@ COMMANDS = ((0.0, 0.5), (0.0, -0.5), (0.1, 0.0))
 COMMAND_S = 3.0
 
 
-def _drive(elapsed_s: float) -> tuple[float, float]:
+def drive(elapsed_s: float) -> tuple[float, float]:
     return COMMANDS[int(elapsed_s / COMMAND_S) % len(COMMANDS)]
 
 
 def _one(tmp: Path, sim: Simulator, rate_hz: float, priority: int) -> dict[str, object]:
     config = f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}}}\n"
-    with daemon(tmp, sim, config, topics=("state", "diag")) as run, Operator(run.session, sim.robot, script=_drive):
+    with daemon(tmp, sim, config, topics=("state", "diag")) as run, Operator(run.session, sim.robot, script=drive):
         time.sleep(WARM_UP_S)
         first_seq = run.messages.all("state")[-1]["seq"]
-        cpu0, wall0 = _cpu_s(run.process.pid), time.monotonic()
+        cpu0, wall0 = cpu_s(run.process.pid), time.monotonic()
         empty = subprocess.run(
             [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(MEASURE_S)],
             capture_output=True,
@@ -82,7 +82,7 @@ def _one(tmp: Path, sim: Simulator, rate_hz: float, priority: int) -> dict[str, 
             timeout=MEASURE_S + 30.0,
             check=True,
         )
-        cpu1, wall1 = _cpu_s(run.process.pid), time.monotonic()
+        cpu1, wall1 = cpu_s(run.process.pid), time.monotonic()
         window = [s for s in run.messages.all("state") if s["seq"] > first_seq + 1]
         diags = run.messages.all("diag")
     diag = diags[-1] if diags else {}

@@ -53,7 +53,7 @@ zenoh:                         # the Zenoh session: telemetry out, commands in (
     certificate: /etc/goatd/keys/robot.pem  # the robot's certificate (its SAN: the names operators connect to)
     private_key: /etc/goatd/keys/robot.key  # its key: mode 0640, group goatd (goatd keys --group goatd)
   usrpwd: null                 # instead of tls: {users_file, user, password_file}; login only, not encrypted
-  operators: [operator]        # certificate Common Names allowed to command the robot and read its config
+  operators: [operator, robot-goat-01]  # certificate Common Names allowed to command the robot and read its config (robot-<id>: the robot's own, the bridge's)
   readers: []                  # Common Names allowed to read telemetry only; []: every peer with a certificate
 
 control:                       # the control loop: feedforward PID (paper eqs. 2-3), width W (eq. 5), mixing (eq. 4), limits

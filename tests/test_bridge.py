@@ -156,13 +156,20 @@ def test_ros_2_sees_the_node_and_its_topics_by_their_liveliness_tokens(bridged: 
     def tokens() -> list[str]:
         return [str(r.ok.key_expr) for r in bridged.ros.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok]
 
-    wait_until(lambda: len(tokens()) >= 7, REACT_TIMEOUT_S, "the bridge's seven tokens")
+    wait_until(lambda: len(tokens()) >= 8, REACT_TIMEOUT_S, "the bridge's eight tokens")
     found = tokens()
     node = [t for t in found if "/NN/" in t]
     assert len(node) == 1 and node[0].endswith(f"/0/0/NN/%/%{NS}/goatd_bridge")
     zid = node[0].split("/")[2]
     published = {t.split("/")[9]: t for t in found if "/MP/" in t}
-    assert set(published) == {f"%{NS}%odom", f"%{NS}%frame_points", f"%{NS}%imu", f"%{NS}%joint_states", "%diagnostics"}
+    assert set(published) == {
+        f"%{NS}%odom",
+        f"%{NS}%frame_points",
+        f"%{NS}%imu",
+        f"%{NS}%joint_states",
+        "%diagnostics",
+        f"%{NS}%mocap_markers",
+    }
     assert published[f"%{NS}%odom"] == (
         f"@ros2_lv/0/{zid}/0/1/MP/%/%{NS}/goatd_bridge/%{NS}%odom/nav_msgs::msg::dds_::Odometry_/"
         "TypeHashNotSupported/2::,5:,:,:,,"
@@ -188,6 +195,7 @@ def test_every_topic_decodes_with_rosbags_and_carries_goatd_values_of_the_same_t
             ("frame_points", "visualization_msgs::msg::dds_::MarkerArray_", "visualization_msgs/msg/MarkerArray"),
             ("imu", "sensor_msgs::msg::dds_::Imu_", "sensor_msgs/msg/Imu"),
             ("joint_states", "sensor_msgs::msg::dds_::JointState_", "sensor_msgs/msg/JointState"),
+            ("mocap_markers", "visualization_msgs::msg::dds_::MarkerArray_", "visualization_msgs/msg/MarkerArray"),
             ("", "diagnostic_msgs::msg::dds_::DiagnosticArray_", "diagnostic_msgs/msg/DiagnosticArray"),
         )
     }
@@ -297,30 +305,36 @@ def test_a_twist_on_cmd_vel_drives_the_wheels_as_eq_4_mixes_it_and_malformed_cdr
             time.sleep(0.05)
         else:
             pytest.fail("the daemon never took the Twist as its command")
-        mixed = []
+        first = run.messages.count("state")
         settle = time.monotonic() + 3.0
         while time.monotonic() < settle:
             publisher.put(_twist(lin, yaw))
             time.sleep(0.05)
-            s = run.messages.latest("state")
-            if s is not None and s["wheels"]["limited"] is None and not s["faults"] and s["cmd"]["yaw"] == yaw:
-                mixed.append(s)
-        goals = _goals(run)
+        states = run.messages.since("state", first)[0]
+        mixed = [s for s in states if s["wheels"]["limited"] is None and not s["faults"] and s["cmd"]["yaw"] == yaw]
+        # At the emulated motors: the left wheels' sign is -1 (config), so driving forward while turning left shows
+        # as every goal forward and the right side's above the left's. A tick lost to a loaded machine holds the
+        # wheels at zero, so ask a few times.
+        deadline = time.monotonic() + REACT_TIMEOUT_S
+        while True:
+            publisher.put(_twist(lin, yaw))
+            goals = _goals(run)
+            left, right = (-goals[11], -goals[12]), (goals[13], goals[14])
+            if min(left) > 0 and min(right) > max(left):
+                break
+            assert time.monotonic() < deadline, goals
+            time.sleep(0.05)
         for _ in range(5):
             publisher.put(b"\x00\x01\x00\x00\x01\x02")  # CDR cut short
         publisher.put(b"not cdr at all")
         publisher.put(_twist(float("nan"), 0.0))
     finally:
         publisher.undeclare()  # type: ignore[no-untyped-call]
-    assert mixed, "no unlimited, healthy tick while driving"
+    assert len(mixed) >= 5, [(s["wheels"]["limited"], s["faults"]) for s in states]
     for s in mixed:
         u_lin, u_yaw = lin + s["pid"]["lin"], yaw + s["pid"]["yaw"]
         assert s["wheels"]["left"] == pytest.approx(u_lin - 0.5 * s["width"] * u_yaw, abs=1e-12)
         assert s["wheels"]["right"] == pytest.approx(u_lin + 0.5 * s["width"] * u_yaw, abs=1e-12)
-    # At the emulated motors: left wheels have sign -1 (config), so a faster right side and forward motion show
-    # as right goals above the left ones' magnitudes, all driving forward.
-    left, right = (-goals[11], -goals[12]), (goals[13], goals[14])
-    assert min(left) > 0 and min(right) > max(left), goals
 
     # The malformed ones: counted in the bridge's diagnostics, and the bridge still publishes.
     def rejected() -> int:
@@ -366,7 +380,7 @@ def test_foxglove_clients_get_the_same_channels_as_ros2msg_and_cdr(bridged: Brid
     ):
         assert by_topic[topic]["encoding"] == "cdr" and by_topic[topic]["schemaEncoding"] == "ros2msg"
         assert by_topic[topic]["schemaName"] == typename
-    assert by_topic[f"goat/{ROBOT}/state"]["encoding"] == "json"
+    assert by_topic[f"/{NS}/goatd/state"]["encoding"] == "json"
     # The message frame: opcode 1, subscription id (u32), receive time (u64 ns), then the CDR.
     opcode, subscription, _ = struct.unpack_from("<BIQ", frame)
     assert (opcode, subscription) == (1, 7)
@@ -398,7 +412,7 @@ def test_an_mcap_recording_decodes_completely_with_the_mcap_reader(bridged: Brid
             else:
                 assert ros_msg.status[0].name == "goatd: loop"
         statistics = reader.get_summary().statistics
-    assert counts[f"goat/{ROBOT}/state"] == summary["records"]["state"]
+    assert counts[f"/{NS}/goatd/state"] == summary["records"]["state"]
     assert counts[f"/{NS}/odom"] == counts[f"/{NS}/frame_points"] == summary["records"]["state"]
     assert counts[f"/{NS}/imu"] == counts[f"/{NS}/joint_states"] == summary["records"]["sensors"]
     assert sum(counts.values()) == statistics.message_count

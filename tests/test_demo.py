@@ -50,7 +50,16 @@ def test_demo_drives_the_simulated_robot_through_the_daemon_and_can_be_watched(t
             timeout=60,
             check=False,
         )
+        # And the bridge it prints: the demo's topics in ROS 2 terms (no ROS graph here: nobody to receive them).
+        show = re.search(r"^    (.+ bridge --config (\S+))$", intro, re.MULTILINE)
+        assert show is not None and Path(show.group(2)) == tmp_path / "bridge.yaml", intro
+        bridge = subprocess.run(
+            [*shlex.split(show.group(1)), "--seconds", "3"], capture_output=True, text=True, timeout=60, check=False
+        )
         code, out, err = demo.wait(60)
+    assert bridge.returncode == 0, bridge.stderr
+    bridged = json.loads(bridge.stdout.splitlines()[-1])
+    assert bridged["received"]["state"] >= 10 and bridged["published"]["odom"] == bridged["received"]["state"]
     assert sub.returncode == 0, sub.stderr
     states = [json.loads(line)["data"] for line in sub.stdout.splitlines() if '"topic":"state"' in line]
     assert len(states) >= 10 and all(s["schema"] == "goatd.state/1" for s in states), sub.stdout[-2000:]

@@ -206,3 +206,52 @@ def test_a_bad_config_exits_with_the_status_the_unit_does_not_restart(tmp_path: 
     )
     assert result.returncode == int(one(SERVICE, "RestartPreventExitStatus")), result.stderr
     assert "robot: key given twice, at line 1 and line 3" in result.stderr
+
+
+# --- systemd/goatd-bridge.service --------------------------------------------------------------------------------
+
+BRIDGE_UNIT = ROOT / "systemd" / "goatd-bridge.service"
+BRIDGE_EXEC_START = f"{GOATD_BIN} bridge --config /etc/goatd/goatd.yaml"
+BRIDGE_SECTIONS = parse_unit(BRIDGE_UNIT.read_text())
+BRIDGE = BRIDGE_SECTIONS["Service"]
+
+
+@needs_analyze
+def test_the_bridge_unit_verifies_silently_and_scores_as_hardened(tmp_path: Path) -> None:
+    assert ANALYZE is not None
+    text = BRIDGE_UNIT.read_text()
+    assert text.count(f"ExecStart={BRIDGE_EXEC_START}\n") == 1
+    copy = tmp_path / "goatd-bridge.service"
+    copy.write_text(text.replace(f"ExecStart={GOATD_BIN} ", f"ExecStart={sys.executable} "))
+    verify = subprocess.run(
+        [ANALYZE, "verify", "--man=no", str(copy)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert verify.returncode == 0 and not (verify.stdout + verify.stderr).strip(), verify.stdout + verify.stderr
+    security = subprocess.run(
+        [ANALYZE, "security", "--offline=yes", "--threshold=25", "--no-pager", str(copy)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert security.returncode == 0, security.stdout[-2000:] + security.stderr
+
+
+def test_the_bridge_runs_after_goatd_with_its_hardening_and_below_its_priority() -> None:
+    unit = BRIDGE_SECTIONS["Unit"]
+    assert "goatd.service" in " ".join(values(unit, "After")) and "goatd.service" in " ".join(values(unit, "Wants"))
+    assert "Requires" not in dict(unit) and "BindsTo" not in dict(unit)  # a daemon restart leaves the bridge up
+    assert one(BRIDGE, "ExecStart") == BRIDGE_EXEC_START
+    assert one(BRIDGE, "Type") == "notify" and one(BRIDGE, "Restart") == "on-failure"
+    assert one(BRIDGE, "RestartPreventExitStatus") == "2"
+    for key in ("User", "Group", "ProtectSystem", "ProtectHome", "PrivateTmp", "NoNewPrivileges",
+                "ProtectKernelTunables", "ProtectKernelModules", "ProtectControlGroups", "CapabilityBoundingSet",
+                "SystemCallArchitectures", "RestrictAddressFamilies", "DevicePolicy"):  # fmt: skip
+        assert one(BRIDGE, key) == one(SERVICE, key), key
+    assert values(BRIDGE, "SystemCallFilter") == values(SERVICE, "SystemCallFilter")
+    assert not values(BRIDGE, "DeviceAllow") and one(BRIDGE, "PrivateDevices") == "yes"
+    assert int(one(BRIDGE, "Nice")) > 0 and int(one(BRIDGE, "OOMScoreAdjust")) > int(one(SERVICE, "OOMScoreAdjust"))
+    assert one(BRIDGE, "RestrictRealtime") == "yes"
+    makefile = (ROOT / "Makefile").read_text()
+    target = makefile.split("\ninstall-service:", 1)[1].split("\n\n", 1)[0]
+    assert "systemd/goatd-bridge.service" in target

@@ -143,7 +143,7 @@ class Bridge:
             return
         self.received[topic] += 1
         if self.foxglove is not None:
-            self.foxglove.json_channel(key(self.robot, topic)).log(payload, log_time=_ns(data.get("t")))
+            self.foxglove.json_channel(f"{self.namespace}/goatd/{topic}").log(payload, log_time=_ns(data.get("t")))
         for ros_topic, message in self.translator.messages(topic, data):
             if ros_topic == "/diagnostics":
                 message.status.append(self._status())

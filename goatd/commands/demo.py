@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    sub_config = args.dir / "sub.yaml"
+    sub_config, bridge_config = args.dir / "sub.yaml", args.dir / "bridge.yaml"
     try:
         args.dir.mkdir(parents=True, exist_ok=True)
         keys = robot_and_operators(args.dir / "keys", ROBOT, ["operator", "viewer"], overwrite=True)
@@ -117,11 +117,18 @@ def run(args: argparse.Namespace) -> int:
             f"# goatd sub --config {sub_config}: watch goatd demo (robot {ROBOT}, daemon on 127.0.0.1:{args.port})\n"
             + loopback_yaml(ROBOT, tls=credentials["viewer"], tls_connect=(args.port,))
         )
+        # The demo's script drives; the bridge shows, as a viewer, and leaves cmd_vel alone.
+        bridge_config.write_text(
+            f"# goatd bridge --config {bridge_config}: the demo in ROS 2 (rmw_zenoh router on tcp/localhost:7447)"
+            " and Foxglove (ws://127.0.0.1:8765)\n"
+            + loopback_yaml(ROBOT, tls=credentials["viewer"], tls_connect=(args.port,))
+            + "bridge: {forward_cmd_vel: false}\n"
+        )
     except (OSError, KeysError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) else str(exc)
         print(f"goatd demo: cannot write {sub_config} and its keys ({reason}); choose another --dir", file=sys.stderr)
         return 2
-    _introduce(args, sub_config)
+    _introduce(args, sub_config, bridge_config)
     # Ctrl-C in a terminal reaches the children too (one process group): they exit cleanly on SIGINT, and the
     # rig's SIGTERM then finds them gone.
     with stop_event() as stop:
@@ -171,7 +178,7 @@ def _run(args: argparse.Namespace, stop: threading.Event, credentials: dict[str,
     return 0
 
 
-def _introduce(args: argparse.Namespace, sub_config: Path) -> None:
+def _introduce(args: argparse.Namespace, sub_config: Path, bridge_config: Path) -> None:
     how_long = (
         "It runs until you press Ctrl-C; the script repeats every 34 s."
         if math.isinf(args.seconds)
@@ -186,6 +193,8 @@ def _introduce(args: argparse.Namespace, sub_config: Path) -> None:
         "\n"
         "Watch it from a second terminal:\n"
         f"    {_goatd()} sub --config {sub_config}\n"
+        "or in Foxglove (ws://127.0.0.1:8765) and ROS 2 (rmw_zenoh, /demo/...):\n"
+        f"    {_goatd()} bridge --config {bridge_config}\n"
         f"(robot id {ROBOT}, the daemon's Zenoh on tcp/127.0.0.1:{args.port}; configs and logs in {args.dir})\n",
         flush=True,
     )

@@ -80,21 +80,27 @@ def run(args: argparse.Namespace) -> int:
         # The session first: if it cannot open, no empty log is left behind to block the next try.
         session = open_session(observer(cfg.zenoh))
         try:
-            try:
-                kind = McapLogWriter if out.suffix == ".mcap" else RobotLogWriter
-                writer = kind(out, robot_id=cfg.robot.id, source="goatd record", meta=meta, overwrite=args.overwrite)
-            except FileExistsError:
-                print(f"goatd record: {out} exists; pass --overwrite to replace it", file=sys.stderr)
-                return 2
-            except OSError as exc:
-                print(f"goatd record: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
-                return 1
             ros = Translator(
                 types(cfg.bridge.distro),
                 cfg.bridge.namespace or namespace_for(cfg.robot.id),
                 cfg.robot.id,
                 cfg.motors.wheels.radius_m,
             )
+            try:
+                writer: RobotLogWriter | McapLogWriter
+                if out.suffix == ".mcap":
+                    writer = McapLogWriter(out, robot_id=cfg.robot.id, source="goatd record", meta=meta,
+                                           overwrite=args.overwrite, json_prefix=f"{ros.namespace}/goatd/")  # fmt: skip
+                else:
+                    writer = RobotLogWriter(
+                        out, robot_id=cfg.robot.id, source="goatd record", meta=meta, overwrite=args.overwrite
+                    )
+            except FileExistsError:
+                print(f"goatd record: {out} exists; pass --overwrite to replace it", file=sys.stderr)
+                return 2
+            except OSError as exc:
+                print(f"goatd record: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+                return 1
             recorder = Recorder(session, cfg.robot.id, topics, writer, ros=ros)
             try:
                 recorder.start()

@@ -153,61 +153,94 @@ def _color(types: Types, r: float, g: float, b: float, a: float = 1.0) -> Any:
     return types.msg("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=a)
 
 
+def _marker(
+    types: Types,
+    header: Any,
+    marker_id: int,
+    kind: int,
+    *,
+    scale: float,
+    color: Any,
+    pts: list[Any],
+    add: bool,
+    text: str = "",
+    z: float = 0.0,
+) -> Any:
+    """One ``visualization_msgs/Marker`` in namespace ``goatd`` with every field set (rosbags wants them all);
+    ``add`` false deletes it instead, so a viewer never keeps a stale shape."""
+    marker = types.cls("visualization_msgs/msg/Marker")
+    no_bytes = np.zeros(0, dtype=np.uint8)
+    return types.msg(
+        "visualization_msgs/msg/Marker",
+        header=header,
+        ns="goatd",
+        id=marker_id,
+        type=kind,
+        action=marker.ADD if add else marker.DELETE,
+        pose=types.msg(
+            "geometry_msgs/msg/Pose",
+            position=_point(types, (0.0, 0.0, z)),
+            orientation=_quaternion(types, (0.0, 0.0, 0.0, 1.0)),
+        ),
+        scale=_vector3(types, (scale, scale, scale)),
+        color=color,
+        lifetime=types.msg("builtin_interfaces/msg/Duration", sec=0, nanosec=0),
+        frame_locked=True,
+        points=pts,
+        colors=[],
+        texture_resource="",
+        texture=types.msg(
+            "sensor_msgs/msg/CompressedImage",
+            header=types.msg("std_msgs/msg/Header", stamp=stamp(types, 0.0), frame_id=""),
+            format="",
+            data=no_bytes,
+        ),
+        uv_coordinates=[],
+        text=text,
+        mesh_resource="",
+        mesh_file=types.msg("visualization_msgs/msg/MeshFile", filename="", data=no_bytes),
+        mesh_use_embedded_materials=False,
+    )
+
+
 def frame_points(types: Types, state: Mapping[str, Any], namespace: str) -> Any:
     """``visualization_msgs/MarkerArray`` from a ``state``: the 12 estimated frame points (a sphere list, id 0),
     the outline through them (a closed line strip, id 1) and the width W as text (id 2), in ``base_link``. A
-    tick without an estimate deletes the points and the outline, so a stale shape is never shown."""
+    tick without an estimate deletes the points and the outline."""
     header = _header(types, state.get("t"), frame(namespace, "base_link"))
     marker = types.cls("visualization_msgs/msg/Marker")
     raw = state.get("frame_points")
     points = [_vec(p, 3) for p in raw] if isinstance(raw, Sequence) else []
     known = bool(points) and all(math.isfinite(v) for p in points for v in p)
-
-    def one(
-        marker_id: int, kind: int, *, scale: float, color: Any, pts: list[Any], text: str = "", z: float = 0.0
-    ) -> Any:
-        return types.msg(
-            "visualization_msgs/msg/Marker",
-            header=header,
-            ns="goatd",
-            id=marker_id,
-            type=kind,
-            action=marker.ADD if known or kind == marker.TEXT_VIEW_FACING else marker.DELETE,
-            pose=types.msg(
-                "geometry_msgs/msg/Pose",
-                position=_point(types, (0.0, 0.0, z)),
-                orientation=_quaternion(types, (0.0, 0.0, 0.0, 1.0)),
-            ),
-            scale=_vector3(types, (scale, scale, scale)),
-            color=color,
-            lifetime=types.msg("builtin_interfaces/msg/Duration", sec=0, nanosec=0),
-            frame_locked=True,
-            points=pts,
-            colors=[],
-            texture_resource="",
-            texture=types.msg(
-                "sensor_msgs/msg/CompressedImage",
-                header=types.msg("std_msgs/msg/Header", stamp=stamp(types, 0.0), frame_id=""),
-                format="",
-                data=np.zeros(0, dtype=np.uint8),
-            ),
-            uv_coordinates=[],
-            text=text,
-            mesh_resource="",
-            mesh_file=types.msg("visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, dtype=np.uint8)),
-            mesh_use_embedded_materials=False,
-        )
-
     pts = [_point(types, p) for p in points] if known else []
     width = _num(state.get("width"))
     text = f"W {width:.3f} m" if math.isfinite(width) else "W unknown"
+    orange, grey, white = _color(types, 1.0, 0.55, 0.0), _color(types, 0.9, 0.9, 0.9), _color(types, 1.0, 1.0, 1.0)
     return types.msg(
         MARKER_ARRAY,
         markers=[
-            one(0, marker.SPHERE_LIST, scale=0.04, color=_color(types, 1.0, 0.55, 0.0), pts=pts),
-            one(1, marker.LINE_STRIP, scale=0.01, color=_color(types, 0.9, 0.9, 0.9), pts=[*pts, *pts[:1]]),
-            one(2, marker.TEXT_VIEW_FACING, scale=0.08, color=_color(types, 1.0, 1.0, 1.0), pts=[], text=text, z=0.6),
+            _marker(types, header, 0, marker.SPHERE_LIST, scale=0.04, color=orange, pts=pts, add=known),
+            _marker(types, header, 1, marker.LINE_STRIP, scale=0.01, color=grey, pts=[*pts, *pts[:1]], add=known),
+            _marker(
+                types, header, 2, marker.TEXT_VIEW_FACING, scale=0.08, color=white, pts=[], add=True, text=text, z=0.6
+            ),
         ],
+    )
+
+
+def mocap_markers(types: Types, mocap: Mapping[str, Any], namespace: str) -> Any:
+    """``visualization_msgs/MarkerArray`` from the simulator's (or a motion-capture bridge's) ``mocap``
+    (``goatd.mocap/1``): the markers as a sphere list (id 0) in ``mocap``, the capture volume's frame. It is the
+    truth beside the estimate, not on top of it: the frame points are in ``base_link``."""
+    header = _header(types, mocap.get("t"), frame(namespace, "mocap"))
+    marker = types.cls("visualization_msgs/msg/Marker")
+    raw = mocap.get("positions_m")
+    points = [_vec(p, 3) for p in raw] if isinstance(raw, Sequence) else []
+    known = [_point(types, p) for p in points if all(math.isfinite(v) for v in p)]
+    blue = _color(types, 0.2, 0.8, 1.0)
+    return types.msg(
+        MARKER_ARRAY,
+        markers=[_marker(types, header, 0, marker.SPHERE_LIST, scale=0.03, color=blue, pts=known, add=bool(known))],
     )
 
 

@@ -9,7 +9,10 @@ topic              type                                   from            rate
 ``imu``            sensor_msgs/msg/Imu                    sensors         every tick
 ``joint_states``   sensor_msgs/msg/JointState             sensors         every tick
 ``/diagnostics``   diagnostic_msgs/msg/DiagnosticArray    diag (+ state)  1 Hz
+``mocap_markers``  visualization_msgs/msg/MarkerArray     mocap           its rate
 =================  =====================================  ==============  ==========
+
+``mocap_markers`` carries the truth where there is one (the simulator's motion capture, ``goatd.mocap/1``).
 
 Relative topics are under the robot's namespace (``/goat_01/odom``); ``/diagnostics`` is global, as the
 diagnostic aggregator expects.
@@ -30,6 +33,7 @@ ROS_TOPICS: Final[tuple[tuple[str, str, Qos], ...]] = (
     ("imu", IMU, SENSOR_QOS),
     ("joint_states", JOINT_STATE, SENSOR_QOS),
     ("/diagnostics", DIAGNOSTIC_ARRAY, DEFAULT_QOS),
+    ("mocap_markers", MARKER_ARRAY, SENSOR_QOS),
 )
 """(topic, type, QoS) of every topic published."""
 TYPE_OF: Final = {topic: typename for topic, typename, _ in ROS_TOPICS}
@@ -57,6 +61,8 @@ class Translator:
             ]
         if topic == "diag":
             return [("/diagnostics", convert.diagnostics(t, data, self.faults, self.robot_id))]
+        if topic == "mocap":
+            return [("mocap_markers", convert.mocap_markers(t, data, ns))]
         return []
 
     def full_name(self, topic: str) -> str:

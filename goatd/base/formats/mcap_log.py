@@ -4,13 +4,15 @@ one file Foxglove, PlotJuggler and ``ros2 bag`` (rosbag2_storage_mcap) open, and
 Layout
 ------
 * profile ``ros2``; chunked, zstd-compressed, indexed (the mcap library's defaults);
-* goatd's topics, each on a channel named by its Zenoh key (``goat/<robot_id>/state``), message encoding ``json``
+* goatd's topics, each on a channel named ``<json_prefix><topic>`` (``goatd record``: ``/goat_01/goatd/state``,
+  the name the bridge gives the same topic in Foxglove, so one layout serves both), message encoding ``json``
   without a schema: the record's ``data``, encoded as the JSON Lines log encodes it (compact, keys sorted, non-finite
   numbers ``null``). A message's log time is the record's ``t`` (the sender's Unix time), in ns;
 * ROS 2 channels (``/goat_01/odom``...), schema encoding ``ros2msg``, message encoding ``cdr``, added by the writer's
   caller (:meth:`McapLogWriter.write_ros`);
-* metadata ``goatd.header`` (``schema`` goatd.log/1, ``robot_id``, ``started_unix_s``, ``source``, ``meta`` as JSON)
-  first, and ``goatd.footer`` (``records``: goatd records written, ``dropped``: per topic, JSON) at close.
+* metadata ``goatd.header`` (``schema`` goatd.log/1, ``robot_id``, ``started_unix_s``, ``source``, ``meta`` as JSON,
+  ``json_prefix``) first, and ``goatd.footer`` (``records``: goatd records written, ``dropped``: per topic, JSON)
+  at close.
 
 What :mod:`goatd.base.formats.robot_log` promises holds here too: the header is on disk at once; records are
 flushed (the chunk in progress finished) and fsync-ed every ``flush_every_records`` records or ``flush_interval_s``,
@@ -75,7 +77,9 @@ class McapLogWriter:
         flush_interval_s: float = 1.0,
         fsync: bool = True,
         overwrite: bool = False,
+        json_prefix: str | None = None,
     ) -> None:
+        """``json_prefix``: what goatd's topics' channel names begin with (default ``goat/<robot_id>/``, the keys)."""
         self.path = Path(path)
         if not isinstance(robot_id, str) or not robot_id or "/" in robot_id:
             raise FormatError(path, None, f"robot_id must be a non-empty string without '/', got {robot_id!r}")
@@ -85,6 +89,7 @@ class McapLogWriter:
         if not is_finite_number(started):
             raise FormatError(path, None, f"started_unix_s must be a finite number, got {started!r}")
         self.robot_id = robot_id
+        self.json_prefix = f"{KEY_PREFIX}{robot_id}/" if json_prefix is None else json_prefix
         self._flush_every_records, self._flush_interval_s, self._fsync = flush_every_records, flush_interval_s, fsync
         self._records = 0
         self._dropped: dict[str, int] = {}
@@ -106,6 +111,7 @@ class McapLogWriter:
                     "started_unix_s": repr(float(started)),
                     "source": str(source),
                     "meta": jsonsafe.dumps(encode_data(path, "meta", meta), sort_keys=True),
+                    "json_prefix": self.json_prefix,
                 },
             )
             self.flush()
@@ -134,7 +140,7 @@ class McapLogWriter:
         problem = None if check is None else check(encoded)
         if problem is not None:
             raise FormatError(self.path, None, problem)
-        channel = self._channel(f"{KEY_PREFIX}{self.robot_id}/{topic}", "json", None)
+        channel = self._channel(f"{self.json_prefix}{topic}", "json", None)
         self._add(channel, t, jsonsafe.dumps(encoded, sort_keys=True).encode())
         self._records += 1
         self._maybe_flush()
@@ -221,7 +227,7 @@ class McapLogWriter:
 
 
 def read_mcap_log(path: PathArg) -> RobotLog:
-    """The goatd records of an MCAP robot log (its JSON channels under ``goat/<robot_id>/``), as
+    """The goatd records of an MCAP robot log (its JSON channels under the header's ``json_prefix``), as
     :func:`~goatd.base.formats.robot_log.read_robot_log` returns a JSON Lines log's; ROS channels are not goatd
     records and are left out. A file cut short reads as ``truncated`` with every complete record before the cut.
     ``Record.line`` is the message's place in the file (1-based, over every channel)."""
@@ -237,7 +243,7 @@ def read_mcap_log(path: PathArg) -> RobotLog:
             for record in StreamReader(f).records:
                 if isinstance(record, Metadata) and record.name == HEADER_METADATA:
                     header = _header(path, record.metadata)
-                    prefix = f"{KEY_PREFIX}{header.robot_id}/"
+                    prefix = record.metadata.get("json_prefix") or f"{KEY_PREFIX}{header.robot_id}/"
                 elif isinstance(record, Metadata) and record.name == FOOTER_METADATA:
                     footer = _footer(path, record.metadata)
                 elif isinstance(record, Channel):
