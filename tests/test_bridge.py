@@ -354,12 +354,15 @@ def test_a_twist_on_cmd_vel_drives_the_wheels_as_eq_4_mixes_it_and_malformed_cdr
 def test_foxglove_clients_get_the_same_channels_as_ros2msg_and_cdr(bridged: Bridged) -> None:
     import websockets
 
+    wanted = {f"/{NS}/{t}" for t in ("odom", "imu", "joint_states", "frame_points", "mocap_markers")}
+    wanted |= {f"/{NS}/goatd/{t}" for t in ("state", "sensors", "diag", "mocap")} | {"/diagnostics"}
+
     async def talk() -> tuple[list[dict[str, Any]], bytes]:
         uri = f"ws://127.0.0.1:{bridged.foxglove_port}"
         async with websockets.connect(uri, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:  # type: ignore[list-item]
             channels: list[dict[str, Any]] = []
             deadline = time.monotonic() + REACT_TIMEOUT_S
-            while time.monotonic() < deadline and not any(c["topic"] == f"/{NS}/odom" for c in channels):
+            while time.monotonic() < deadline and len({c["topic"] for c in channels} & wanted) < len(wanted):
                 message = await asyncio.wait_for(ws.recv(), timeout=5.0)
                 if isinstance(message, str) and json.loads(message).get("op") == "advertise":
                     channels += json.loads(message)["channels"]
@@ -422,3 +425,49 @@ def test_an_mcap_recording_decodes_completely_with_the_mcap_reader(bridged: Brid
 
     log = read_robot_log(out)
     assert not log.truncated and len(log.records("state")) == summary["records"]["state"]
+
+
+LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "goat.json"
+
+
+def _resolve(value: Any, path: str) -> Any:
+    """``a.b[2].c`` in a dict (goatd's JSON) or a message object (rosbags')."""
+    for part in path.split("."):
+        name, _, index = part.partition("[")
+        value = value[name] if isinstance(value, dict) else getattr(value, name)
+        if index:
+            value = value[int(index.rstrip("]"))]
+    return value
+
+
+@e2e
+def test_the_committed_foxglove_layout_names_only_what_the_bridge_serves(bridged: Bridged) -> None:
+    layout = json.loads(LAYOUT.read_text())
+    run = bridged.run
+    # A healthy tick's: a faulted one may hold nulls where the layout's fields are.
+    state = next(s for s in reversed(run.messages.all("state")) if not s["faults"] and s["lin_vel"] is not None)
+    sensors = next(s for s in reversed(run.messages.all("sensors")) if not s["faults"])
+    ros_samples = {
+        f"/{NS}/odom": ("nav_msgs::msg::dds_::Odometry_", "nav_msgs/msg/Odometry"),
+        f"/{NS}/imu": ("sensor_msgs::msg::dds_::Imu_", "sensor_msgs/msg/Imu"),
+    }
+    decoded = {}
+    for topic, (dds, typename) in ros_samples.items():
+        got = _collect(bridged.ros, f"0{topic}/{dds}/*", 1.0)
+        assert got, topic
+        decoded[topic] = STORE.deserialize_cdr(got[-1].payload.to_bytes(), typename)
+    json_samples = {f"/{NS}/goatd/state": state, f"/{NS}/goatd/sensors": sensors}
+    checked = 0
+    for panel, config in layout["configById"].items():
+        paths = [p["value"] for p in config.get("paths", [])] + ([config["topicPath"]] if "topicPath" in config else [])
+        for path in paths:
+            topic = next((t for t in [*json_samples, *decoded] if path.startswith(f"{t}.")), None)
+            assert topic is not None, (panel, path)
+            sample = json_samples.get(topic) or decoded[topic]
+            _resolve(sample, path[len(topic) + 1 :])
+            checked += 1
+        for topic in config.get("topics", {}):
+            assert topic in (f"/{NS}/frame_points", f"/{NS}/mocap_markers"), (panel, topic)
+        if "topicToRender" in config:
+            assert config["topicToRender"] == "/diagnostics"
+    assert checked >= 10

@@ -83,6 +83,12 @@ class Bridge:
             self._publishers[topic] = self._node.publisher(topic, typename, qos)
         if self.cfg.bridge.forward_cmd_vel:
             self._node.subscription(CMD_VEL, TWIST, self._on_cmd_vel)
+        if self.foxglove is not None:
+            # Every channel now, so that a client connecting before the first sample still sees them all.
+            for topic, publisher in self._publishers.items():
+                self.foxglove.ros_channel(self.graph.topic(topic), publisher.typename, self.types)
+            for topic in GOATD_TOPICS:
+                self.foxglove.json_channel(self._json_topic(topic))
         self._worker = threading.Thread(target=self._work, name="goatd-bridge", daemon=True)
         self._worker.start()
         for topic in GOATD_TOPICS:
@@ -99,6 +105,10 @@ class Bridge:
         if self._node is not None:
             self._node.close()
             self._node = None
+
+    def _json_topic(self, topic: str) -> str:
+        """goatd's own topic as Foxglove sees it, named as goatd record names it in MCAP: /goat_01/goatd/state."""
+        return f"{self.namespace}/goatd/{topic}"
 
     def keys(self) -> dict[str, str]:
         """ROS topic -> the rmw_zenoh key it is published on."""
@@ -143,7 +153,7 @@ class Bridge:
             return
         self.received[topic] += 1
         if self.foxglove is not None:
-            self.foxglove.json_channel(f"{self.namespace}/goatd/{topic}").log(payload, log_time=_ns(data.get("t")))
+            self.foxglove.json_channel(self._json_topic(topic)).log(payload, log_time=_ns(data.get("t")))
         for ros_topic, message in self.translator.messages(topic, data):
             if ros_topic == "/diagnostics":
                 message.status.append(self._status())
