@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 import tracemalloc
 
 from goatd.daemon.process import process_stats, rss_kb
@@ -42,3 +43,18 @@ def test_threads_counted_and_tracing_reported_only_when_on() -> None:
     finally:
         if not was_tracing:
             tracemalloc.stop()
+
+
+def test_the_heap_trimmer_trims_on_its_own_thread_and_stops() -> None:
+    from goatd.daemon.process import HeapTrimmer
+
+    trimmer = HeapTrimmer(interval_s=0.05)
+    trimmer.start()
+    deadline = time.monotonic() + 10.0
+    while trimmer.trims < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    trimmer.stop()
+    assert trimmer.trims >= 2 and trimmer.last_s is not None and trimmer.last_s >= 0.0
+    stats = process_stats(trimmer)
+    assert stats["heap_trims"] == trimmer.trims and stats["heap_trim_s"] == trimmer.last_s
+    assert not any(t.name == "goatd-heap-trim" for t in threading.enumerate())

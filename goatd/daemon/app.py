@@ -35,7 +35,7 @@ from goatd.base import schema
 from goatd.daemon import DaemonError
 from goatd.daemon.config import Config
 from goatd.daemon.controller import Controller
-from goatd.daemon.process import process_stats
+from goatd.daemon.process import HeapTrimmer, process_stats
 from goatd.daemon.realtime import enter_realtime
 from goatd.daemon.scheduler import TickLoop, motor_names
 from goatd.daemon.telemetry import Telemetry
@@ -92,6 +92,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
     session: Any = None
     telemetry: Telemetry | None = None
     tick: TickLoop | None = None
+    trimmer = HeapTrimmer()
     try:
         notifier.status("starting the IMU")
         imu.start()
@@ -133,7 +134,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
                 },
                 "scheduling": scheduling,
                 "security": security,
-                "process": process_stats(),
+                "process": process_stats(trimmer),
             },
         )
         # Start-up garbage (torch, the model, zenoh) is never collected again: keep the collector off it.
@@ -142,9 +143,11 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
         elapsed = time.monotonic() - started
         notifier.ready(f"running at {cfg.control.rate_hz:g} Hz, {scheduling} (bring-up {elapsed:.1f} s)")
         log.info("ready: %s at %g Hz, %s, bring-up %.2f s", cfg.robot.id, cfg.control.rate_hz, scheduling, elapsed)
+        trimmer.start()
         await tick.run(stop)
     finally:
         notifier.stopping("stopping: wheels to zero, torque off")
+        trimmer.stop()
         log.debug("teardown: stopping the motors")
         if tick is not None:
             tick.shutdown()

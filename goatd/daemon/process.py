@@ -15,9 +15,10 @@ import ctypes.util
 import os
 import sys
 import threading
+import time
 import tracemalloc
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 _PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 _STATM = Path("/proc/self/statm")
@@ -40,6 +41,52 @@ def _mallinfo2() -> Any:
 
 
 _MALLINFO2 = _mallinfo2()
+TRIM_INTERVAL_S: Final = 30.0
+
+
+def _malloc_trim() -> Any:
+    try:
+        function = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+    function.argtypes, function.restype = [ctypes.c_size_t], ctypes.c_int
+    return function
+
+
+class HeapTrimmer:
+    """Hands the C heap's free pages back to the kernel every ``interval_s`` (glibc's ``malloc_trim(0)``), on a
+    thread of its own, off the tick.
+
+    Why: in the hour's soak the daemon's RSS grew 2.9 MB while neither Python's objects nor what malloc had handed
+    out did (``diag.process``): glibc kept the pages of freed blocks (zenoh's buffers, torch's temporaries, the
+    bus thread's) in its arenas. ``malloc_trim`` takes ~0.2 ms here and holds each arena's lock meanwhile, so a
+    ``malloc`` on another thread may wait that long, twice a minute. A no-op where glibc is not the C library.
+    """
+
+    def __init__(self, interval_s: float = TRIM_INTERVAL_S) -> None:
+        self.interval_s = interval_s
+        self.trims = 0
+        self.last_s: float | None = None
+        """How long the latest trim took."""
+        self._trim = _malloc_trim()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="goatd-heap-trim", daemon=True)
+
+    def start(self) -> None:
+        if self._trim is not None:
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            started = time.perf_counter()
+            self._trim(0)
+            self.last_s = time.perf_counter() - started
+            self.trims += 1
 
 
 def malloc_kb() -> tuple[int, int] | None:
@@ -59,10 +106,11 @@ def rss_kb() -> int | None:
         return None
 
 
-def process_stats() -> dict[str, Any]:
+def process_stats(trimmer: HeapTrimmer | None = None) -> dict[str, Any]:
     """``rss_kb``; ``py_blocks`` (memory blocks Python's allocator holds); ``threads`` (Python threads alive);
     ``traced_kb`` (bytes tracemalloc sees allocated, in kB) when tracing; ``malloc_in_use_kb`` and
-    ``malloc_heap_kb`` (see :func:`malloc_kb`)."""
+    ``malloc_heap_kb`` (see :func:`malloc_kb`); ``heap_trims`` and ``heap_trim_s`` (the trimmer's count and its
+    latest duration)."""
     traced = tracemalloc.get_traced_memory()[0] // 1024 if tracemalloc.is_tracing() else None
     heap = malloc_kb()
     return {
@@ -72,4 +120,6 @@ def process_stats() -> dict[str, Any]:
         "traced_kb": traced,
         "malloc_in_use_kb": None if heap is None else heap[0],
         "malloc_heap_kb": None if heap is None else heap[1],
+        "heap_trims": None if trimmer is None else trimmer.trims,
+        "heap_trim_s": None if trimmer is None else trimmer.last_s,
     }
