@@ -170,3 +170,22 @@ def test_a_dataset_is_built_per_split_from_its_manifest_and_cached(
 def test_a_directory_without_a_manifest_is_refused(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="no manifest"):
         build_split(tmp_path, "train")
+
+
+def test_an_mcap_recording_builds_the_same_run_as_its_json_lines_log(
+    tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
+) -> None:
+    """goatd record's MCAP and its JSON Lines log are one recording to training: the same rows, bit for bit."""
+    from goatd.base.formats.mcap_log import McapLogWriter
+    from goatd.base.formats.robot_log import read_robot_log
+
+    stem = sim_run(tmp_path_factory, *DYNAMIC)
+    log = read_robot_log(stem.with_suffix(".robot.jsonl.gz"))
+    mcap = tmp_path / f"{stem.name}.mcap"
+    with McapLogWriter(mcap, robot_id=log.header.robot_id, source=log.header.source, meta=log.header.meta,
+                       started_unix_s=log.header.started_unix_s, fsync=False) as writer:  # fmt: skip
+        for record in log.records():
+            writer.write(record.topic, record.t, record.data)
+    from_jsonl, from_mcap = _build(stem), build_run(mcap, stem.with_suffix(".mocap.csv"), split="train")
+    for name in ("times_s", "seq", "inputs", "targets", "input_valid", "target_valid"):
+        assert np.array_equal(getattr(from_jsonl, name), getattr(from_mcap, name), equal_nan=name != "seq"), name
