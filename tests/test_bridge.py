@@ -471,3 +471,22 @@ def test_the_committed_foxglove_layout_names_only_what_the_bridge_serves(bridged
         if "topicToRender" in config:
             assert config["topicToRender"] == "/diagnostics"
     assert checked >= 10
+
+
+def test_a_taken_foxglove_port_is_a_clear_error_not_a_traceback(tmp_path: Path) -> None:
+    import socket
+
+    from helpers import goatd
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        config = tmp_path / "bridge.yaml"
+        config.write_text(
+            loopback_yaml(ROBOT)
+            + f"bridge: {{ros_connect: [], ros_listen: ['tcp/127.0.0.1:0'], foxglove_port: {port}}}\n"
+        )
+        result = goatd("bridge", "--config", str(config), "--seconds", "1")
+    assert result.returncode == 1, result.stderr
+    assert f"cannot serve Foxglove on 127.0.0.1:{port}" in result.stderr and "Traceback" not in result.stderr

@@ -7,6 +7,7 @@ from typing import Any
 
 import foxglove
 
+from goatd.bridge import BridgeError
 from goatd.ros.types import Types
 
 
@@ -15,7 +16,12 @@ class FoxgloveServer:
 
     def __init__(self, host: str, port: int, name: str) -> None:
         self.context = foxglove.Context()
-        self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        try:
+            self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        except RuntimeError as exc:  # foxglove-sdk raises its FoxgloveError as a RuntimeError
+            raise BridgeError(
+                f"cannot serve Foxglove on {host}:{port}: {exc} (bridge.foxglove_port; null: no server)"
+            ) from exc
         self._channels: dict[str, Any] = {}
 
     @property
