@@ -12,7 +12,10 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
+import shutil
 import struct
+import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -490,3 +493,27 @@ def test_a_taken_foxglove_port_is_a_clear_error_not_a_traceback(tmp_path: Path) 
         result = goatd("bridge", "--config", str(config), "--seconds", "1")
     assert result.returncode == 1, result.stderr
     assert f"cannot serve Foxglove on 127.0.0.1:{port}" in result.stderr and "Traceback" not in result.stderr
+
+
+@e2e
+@pytest.mark.skipif(shutil.which("ros2") is None, reason="no ROS 2 here (README: the manual check)")
+def test_ros2_topic_echo_under_rmw_zenoh_prints_the_odometry(bridged: Bridged) -> None:
+    """Only where a ROS 2 with rmw_zenoh_cpp is installed (never on the CI machine): ros2 itself, as a peer of
+    the bridge's ROS session, without a router (ZENOH_ROUTER_CHECK_ATTEMPTS < 0 skips rmw_zenoh's wait for one)."""
+    ros_port = int(bridged.config.read_text().split("ros_listen: ['tcp/127.0.0.1:")[1].split("'")[0])
+    env = {
+        **os.environ,
+        "RMW_IMPLEMENTATION": "rmw_zenoh_cpp",
+        "ZENOH_ROUTER_CHECK_ATTEMPTS": "-1",
+        "ZENOH_CONFIG_OVERRIDE": f'connect/endpoints=["tcp/127.0.0.1:{ros_port}"];scouting/multicast/enabled=false',
+    }
+    echo = subprocess.run(
+        ["ros2", "topic", "echo", "--once", f"/{NS}/odom"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        check=False,
+    )
+    assert echo.returncode == 0, echo.stderr
+    assert f"child_frame_id: {NS}/base_link" in echo.stdout
