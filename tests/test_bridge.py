@@ -517,3 +517,55 @@ def test_ros2_topic_echo_under_rmw_zenoh_prints_the_odometry(bridged: Bridged) -
     )
     assert echo.returncode == 0, echo.stderr
     assert f"child_frame_id: {NS}/base_link" in echo.stdout
+
+
+def test_on_jazzy_the_keys_carry_rihs01_hashes_and_bad_samples_cost_only_themselves() -> None:
+    """The bridge in this process on two loopback sessions, fed by hand: ``bridge.distro: jazzy`` puts each type's
+    RIHS01 hash in its keys; a sample that is not JSON is dropped and counted; a state without an estimate (nulls
+    everywhere, as on a faulted tick) still becomes an Odometry of NaNs and a deletion of the frame points."""
+    from goatd.bridge.app import Bridge
+    from goatd.daemon import config as daemon_config
+
+    goatd_port, ros_port = free_loopback_port(), free_loopback_port()
+    cfg = daemon_config.loads(
+        loopback_yaml("j1", listen=goatd_port)
+        + f"bridge: {{distro: jazzy, ros_connect: [], ros_listen: ['tcp/127.0.0.1:{ros_port}'], foxglove_port: null}}\n"
+    )
+    goatd_side = open_session(cfg.zenoh)
+    ros_side = open_session(cfg.bridge.ros_session())
+    peer_settings = ZenohSettings(
+        connect=(f"tcp/127.0.0.1:{goatd_port}", f"tcp/127.0.0.1:{ros_port}"),
+        listen=("tcp/127.0.0.1:0",),
+        multicast_scouting=False,
+    )
+    peer = open_session(peer_settings)
+    bridge = Bridge(cfg, goatd_side, ros_side)
+    got: list[zenoh.Sample] = []
+    try:
+        bridge.start()
+        sub = peer.declare_subscriber("0/**", got.append)
+        state = peer.declare_publisher(key("j1", "state"))
+        deadline = time.monotonic() + REACT_TIMEOUT_S
+        while time.monotonic() < deadline and not got:
+            state.put(b"{not json")
+            state.put(json.dumps({"t": time.time(), "lin_vel": None, "ang_vel": None, "frame_points": None,
+                                  "width": None, "faults": ["estimator.inputs"]}))  # fmt: skip
+            time.sleep(0.1)
+        time.sleep(0.3)
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        bridge.stop()
+        for session in (peer, ros_side, goatd_side):
+            session.close()  # type: ignore[no-untyped-call]
+    jazzy = get_typestore(Stores.ROS2_JAZZY)
+    keys = {str(s.key_expr) for s in got}
+    odom_hash = jazzy.hash_rihs01("nav_msgs/msg/Odometry")
+    assert f"0/j1/odom/nav_msgs::msg::dds_::Odometry_/{odom_hash}" in keys, keys
+    assert odom_hash.startswith("RIHS01_") and len(odom_hash) == 7 + 64
+    odom = next(s for s in got if "/odom/" in str(s.key_expr))
+    decoded = jazzy.deserialize_cdr(odom.payload.to_bytes(), "nav_msgs/msg/Odometry")
+    assert math.isnan(decoded.twist.twist.linear.x)
+    markers = next(s for s in got if "/frame_points/" in str(s.key_expr))
+    array = jazzy.deserialize_cdr(markers.payload.to_bytes(), "visualization_msgs/msg/MarkerArray")
+    assert [m.action for m in array.markers] == [2, 2, 0]  # points and outline deleted, the W text kept
+    assert bridge.dropped["state"] >= 1 and bridge.received["state"] >= 1
