@@ -1,6 +1,6 @@
 """Recording the robot's Zenoh topics into a robot log (goatd.base.formats.robot_log), for ``goatd record``.
 
-Zenoh runs subscriber callbacks on its own threads, and :class:`~goatd.base.formats.robot_log.RobotLogWriter` is
+Zenoh runs subscriber callbacks on its own threads, and a robot-log writer (JSON Lines or MCAP) is
 not thread-safe. So a callback only copies the payload and its receive time into one bounded queue; a single
 writer thread parses, writes and flushes. When the queue is full (the disk or the writer cannot keep up) the
 sample is counted as dropped for its topic rather than blocking zenoh's thread: nothing is lost silently, the
@@ -22,7 +22,7 @@ from typing import Any, Final
 from goatd.base.errors import GoatdError
 from goatd.base.formats import FormatError
 from goatd.base.formats.mcap_log import McapLogWriter
-from goatd.base.formats.robot_log import RobotLogWriter
+from goatd.base.formats.robot_log import LogWriter
 from goatd.ros.topics import TYPE_OF, Translator
 from goatd.zenoh_session import key
 
@@ -76,7 +76,7 @@ class Recorder:
         session: Any,
         robot_id: str,
         topics: Sequence[str],
-        writer: RobotLogWriter | McapLogWriter,
+        writer: LogWriter,
         *,
         queue_size: int = QUEUE_SIZE,
         flush_interval_s: float = 1.0,

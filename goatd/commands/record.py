@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from goatd.base import schema
     from goatd.base.formats.mcap_log import McapLogWriter
-    from goatd.base.formats.robot_log import RobotLogWriter
+    from goatd.base.formats.robot_log import LogWriter, RobotLogWriter
     from goatd.base.revision import git_revision
     from goatd.daemon import config
     from goatd.recorder import Recorder, RecordError, parse_topics
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
                 cfg.motors.wheels.radius_m,
             )
             try:
-                writer: RobotLogWriter | McapLogWriter
+                writer: LogWriter
                 if out.suffix == ".mcap":
                     writer = McapLogWriter(out, robot_id=cfg.robot.id, source="goatd record", meta=meta,
                                            overwrite=args.overwrite, json_prefix=f"{ros.namespace}/goatd/")  # fmt: skip

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -36,24 +37,34 @@ def parse_attachment(data: bytes) -> tuple[int, int, bytes]:
     return int(seq), int(stamp), bytes(gid)
 
 
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    """One topic of a node, as rmw_zenoh names it: what a publisher and a subscription both need."""
+
+    graph: Graph
+    types: Types
+    entity_id: int
+    topic: str
+    typename: str
+    qos: Qos = DEFAULT_QOS
+
+    @property
+    def type_hash(self) -> str:
+        return self.types.type_hash(self.typename)
+
+    def token(self, kind: str) -> str:
+        return self.graph.entity_token(
+            kind, self.entity_id, self.topic, typename=self.typename, type_hash=self.type_hash, qos=self.qos
+        )
+
+
 class RosPublisher:
     """One topic: a Zenoh publisher on its rmw_zenoh key and the ``MP`` token that announces it."""
 
-    def __init__(
-        self,
-        session: zenoh.Session,
-        graph: Graph,
-        types: Types,
-        *,
-        entity_id: int,
-        topic: str,
-        typename: str,
-        qos: Qos,
-    ) -> None:
-        self.types, self.typename = types, typename
-        type_hash = types.type_hash(typename)
-        self.key = graph.data_key(topic, typename, type_hash)
-        self.token_key = graph.entity_token("MP", entity_id, topic, typename=typename, type_hash=type_hash, qos=qos)
+    def __init__(self, session: zenoh.Session, endpoint: Endpoint) -> None:
+        self.types, self.typename = endpoint.types, endpoint.typename
+        self.key = endpoint.graph.data_key(endpoint.topic, endpoint.typename, endpoint.type_hash)
+        self.token_key = endpoint.token("MP")
         self.gid = hashlib.sha256(self.token_key.encode()).digest()[:16]
         self.sequence_number = 0
         self.errors = 0
@@ -61,7 +72,7 @@ class RosPublisher:
         self._publisher = session.declare_publisher(
             self.key,
             congestion_control=zenoh.CongestionControl.DROP,
-            reliability=zenoh.Reliability.RELIABLE if qos.reliable else zenoh.Reliability.BEST_EFFORT,
+            reliability=zenoh.Reliability.RELIABLE if endpoint.qos.reliable else zenoh.Reliability.BEST_EFFORT,
         )
         self._token = session.liveliness().declare_token(self.token_key)
 
@@ -89,21 +100,9 @@ class RosSubscription:
     writes none, a Jazzy one its own) and the ``MS`` token. ``on_cdr`` gets the payload's bytes on Zenoh's
     thread and must be quick."""
 
-    def __init__(
-        self,
-        session: zenoh.Session,
-        graph: Graph,
-        types: Types,
-        *,
-        entity_id: int,
-        topic: str,
-        typename: str,
-        on_cdr: Callable[[bytes], None],
-        qos: Qos = DEFAULT_QOS,
-    ) -> None:
-        type_hash = types.type_hash(typename)
-        self.key = graph.data_key(topic, typename, "*")
-        self.token_key = graph.entity_token("MS", entity_id, topic, typename=typename, type_hash=type_hash, qos=qos)
+    def __init__(self, session: zenoh.Session, endpoint: Endpoint, on_cdr: Callable[[bytes], None]) -> None:
+        self.key = endpoint.graph.data_key(endpoint.topic, endpoint.typename, "*")
+        self.token_key = endpoint.token("MS")
         self._subscriber = session.declare_subscriber(self.key, lambda sample: on_cdr(sample.payload.to_bytes()))
         self._token = session.liveliness().declare_token(self.token_key)
 
@@ -121,33 +120,19 @@ class RosNode:
         self._token = session.liveliness().declare_token(graph.node_token())
 
     def publisher(self, topic: str, typename: str, qos: Qos = DEFAULT_QOS) -> RosPublisher:
-        pub = RosPublisher(
-            self.session,
-            self.graph,
-            self.types,
-            entity_id=len(self._entities) + 1,
-            topic=topic,
-            typename=typename,
-            qos=qos,
-        )
+        pub = RosPublisher(self.session, self._endpoint(topic, typename, qos))
         self._entities.append(pub)
         return pub
 
     def subscription(
         self, topic: str, typename: str, on_cdr: Callable[[bytes], None], qos: Qos = DEFAULT_QOS
     ) -> RosSubscription:
-        sub = RosSubscription(
-            self.session,
-            self.graph,
-            self.types,
-            entity_id=len(self._entities) + 1,
-            topic=topic,
-            typename=typename,
-            on_cdr=on_cdr,
-            qos=qos,
-        )
+        sub = RosSubscription(self.session, self._endpoint(topic, typename, qos), on_cdr)
         self._entities.append(sub)
         return sub
+
+    def _endpoint(self, topic: str, typename: str, qos: Qos) -> Endpoint:
+        return Endpoint(self.graph, self.types, len(self._entities) + 1, topic, typename, qos)
 
     def close(self) -> None:
         for entity in reversed(self._entities):

@@ -23,12 +23,8 @@ chunk; "sensors" records are checked on writing and reading.
 from __future__ import annotations
 
 import json
-import os
-import time
 from collections.abc import Mapping
-from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Final, Self
+from typing import Any, Final
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata
@@ -36,17 +32,16 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from goatd.base import jsonsafe
-from goatd.base.formats import FormatError, is_finite_number
+from goatd.base.formats import FormatError
 from goatd.base.formats.robot_log import (
     SCHEMA,
     TOPIC_CHECKS,
     LogFooter,
     LogHeader,
+    LogWriter,
     PathArg,
     Record,
     RobotLog,
-    check_topic,
-    encode_data,
 )
 
 MAGIC: Final = b"\x89MCAP0\r\n"
@@ -61,143 +56,59 @@ def is_mcap(path: PathArg) -> bool:
         return f.read(len(MAGIC)) == MAGIC
 
 
-class McapLogWriter:
-    """Writes one MCAP robot log; the same interface as :class:`~goatd.base.formats.robot_log.RobotLogWriter`
-    (``write``, ``count_drop``, ``flush``, ``close``), plus :meth:`write_ros`. Not thread-safe."""
+class McapLogWriter(LogWriter):
+    """Writes one MCAP robot log (see :class:`~goatd.base.formats.robot_log.LogWriter` for the promises), and
+    :meth:`write_ros` beside the goatd records. ``json_prefix``: what goatd's topics' channel names begin with
+    (default ``goat/<robot_id>/``, the Zenoh keys)."""
 
-    def __init__(
-        self,
-        path: PathArg,
-        *,
-        robot_id: str,
-        source: str,
-        meta: Mapping[str, Any],
-        started_unix_s: float | None = None,
-        flush_every_records: int = 100,
-        flush_interval_s: float = 1.0,
-        fsync: bool = True,
-        overwrite: bool = False,
-        json_prefix: str | None = None,
-    ) -> None:
-        """``json_prefix``: what goatd's topics' channel names begin with (default ``goat/<robot_id>/``, the keys)."""
-        self.path = Path(path)
-        if not isinstance(robot_id, str) or not robot_id or "/" in robot_id:
-            raise FormatError(path, None, f"robot_id must be a non-empty string without '/', got {robot_id!r}")
-        if not isinstance(meta, Mapping):
-            raise FormatError(path, None, f"meta must be a mapping, got {type(meta).__name__}")
-        started = time.time() if started_unix_s is None else started_unix_s
-        if not is_finite_number(started):
-            raise FormatError(path, None, f"started_unix_s must be a finite number, got {started!r}")
-        self.robot_id = robot_id
-        self.json_prefix = f"{KEY_PREFIX}{robot_id}/" if json_prefix is None else json_prefix
-        self._flush_every_records, self._flush_interval_s, self._fsync = flush_every_records, flush_interval_s, fsync
-        self._records = 0
-        self._dropped: dict[str, int] = {}
-        self._since_flush = 0
-        self._last_flush_s = time.monotonic()
-        self._closed = False
+    def __init__(self, path: PathArg, *, json_prefix: str | None = None, **options: Any) -> None:
+        self._json_prefix = json_prefix
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
-        self._raw: IO[bytes] = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
-        try:
-            self._mcap = Writer(self._raw)
-            self._mcap.start(profile="ros2", library="goatd record")
-            self._mcap.add_metadata(
-                HEADER_METADATA,
-                {
-                    "schema": SCHEMA,
-                    "robot_id": robot_id,
-                    "started_unix_s": repr(float(started)),
-                    "source": str(source),
-                    "meta": jsonsafe.dumps(encode_data(path, "meta", meta), sort_keys=True),
-                    "json_prefix": self.json_prefix,
-                },
-            )
-            self.flush()
-        except BaseException:
-            self._raw.close()
-            raise
-
-    @property
-    def records_written(self) -> int:
-        return self._records
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def write(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
-        """One goatd record on the JSON channel of ``topic``."""
-        self._check_open("write()")
-        check_topic(self.path, topic)
-        if not is_finite_number(t):
-            raise FormatError(self.path, None, f"record on {topic!r}: t must be a finite number, got {t!r}")
-        if not isinstance(data, Mapping):
-            raise FormatError(self.path, None, f"record on {topic!r}: data must be a mapping")
-        encoded = encode_data(self.path, f"{topic} data", data)
-        check = TOPIC_CHECKS.get(topic)
-        problem = None if check is None else check(encoded)
-        if problem is not None:
-            raise FormatError(self.path, None, problem)
-        channel = self._channel(f"{self.json_prefix}{topic}", "json", None)
-        self._add(channel, t, jsonsafe.dumps(encoded, sort_keys=True).encode())
-        self._records += 1
-        self._maybe_flush()
+        super().__init__(path, **options)
 
     def write_ros(self, topic: str, typename: str, schema_text: str, t: float, cdr: bytes) -> None:
         """One ROS 2 message (CDR) on the channel of ``topic`` (a ROS name, ``/goat_01/odom``), type
-        ``typename`` (``nav_msgs/msg/Odometry``) whose ``ros2msg`` definition is ``schema_text``."""
+        ``typename`` (``nav_msgs/msg/Odometry``) whose ``ros2msg`` definition is ``schema_text``. Not a goatd
+        record: the footer's count leaves it out."""
         self._check_open("write_ros()")
         if not topic.startswith("/"):
             raise FormatError(self.path, None, f"ROS topic must be absolute, got {topic!r}")
-        channel = self._channel(topic, "cdr", (typename, schema_text))
-        self._add(channel, t, cdr)
-        self._maybe_flush()
+        self._add(self._channel(topic, "cdr", (typename, schema_text)), t, cdr)
+        self._wrote()
 
-    def count_drop(self, topic: str, n: int = 1) -> None:
-        self._check_open("count_drop()")
-        check_topic(self.path, topic)
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise FormatError(self.path, None, f"count_drop: n must be an integer >= 1, got {n!r}")
-        self._dropped[topic] = self._dropped.get(topic, 0) + n
+    @property
+    def json_prefix(self) -> str:
+        return f"{KEY_PREFIX}{self.robot_id}/" if self._json_prefix is None else self._json_prefix
 
-    def flush(self) -> None:
-        """Finish the chunk in progress and push it to the operating system (and the disk when ``fsync``)."""
-        self._mcap.flush()  # type: ignore[no-untyped-call]
-        if self._fsync:
-            os.fsync(self._raw.fileno())
-        self._since_flush = 0
-        self._last_flush_s = time.monotonic()
+    def _start(self) -> None:
+        self._mcap = Writer(self._raw)
+        self._mcap.start(profile="ros2", library="goatd record")
+        self._mcap.add_metadata(
+            HEADER_METADATA,
+            {
+                "schema": SCHEMA,
+                "robot_id": self.robot_id,
+                "started_unix_s": repr(self.started_unix_s),
+                "source": self.source,
+                "meta": jsonsafe.dumps(self.meta, sort_keys=True),
+                "json_prefix": self.json_prefix,
+            },
+        )
 
-    def close(self, t: float | None = None) -> None:
-        """The footer metadata, MCAP's summary and footer, and close. Idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            end_t = time.time() if t is None else t
-            footer = {"records": str(self._records), "dropped": json.dumps(dict(sorted(self._dropped.items()))),
-                      "t": repr(float(end_t))}  # fmt: skip
-            self._mcap.add_metadata(FOOTER_METADATA, footer)
-            self._mcap.finish()  # type: ignore[no-untyped-call]
-            self._raw.flush()
-            if self._fsync:
-                os.fsync(self._raw.fileno())
-        finally:
-            self._raw.close()
+    def _write_record(self, topic: str, t: float, encoded: Any) -> None:
+        channel = self._channel(f"{self.json_prefix}{topic}", "json", None)
+        self._add(channel, t, jsonsafe.dumps(encoded, sort_keys=True).encode())
 
-    def __enter__(self) -> Self:
-        return self
+    def _push(self) -> None:
+        self._mcap.flush()  # type: ignore[no-untyped-call]  # ends the chunk in progress: it can be read back
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
-    def _check_open(self, what: str) -> None:
-        if self._closed:
-            raise FormatError(self.path, None, f"{what} after close()")
+    def _finish(self, t: float, records: int, dropped: dict[str, int]) -> None:
+        self._mcap.add_metadata(
+            FOOTER_METADATA, {"records": str(records), "dropped": json.dumps(dropped), "t": repr(t)}
+        )
+        self._mcap.finish()  # type: ignore[no-untyped-call]
 
     def _channel(self, topic: str, encoding: str, schema: tuple[str, str] | None) -> int:
         channel = self._channels.get(topic)
@@ -217,13 +128,6 @@ class McapLogWriter:
         self._sequence[channel] = sequence + 1
         t_ns = int(t * 1e9)
         self._mcap.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=sequence)
-
-    def _maybe_flush(self) -> None:
-        self._since_flush += 1
-        if self._since_flush >= self._flush_every_records or (
-            time.monotonic() - self._last_flush_s >= self._flush_interval_s
-        ):
-            self.flush()
 
 
 def read_mcap_log(path: PathArg) -> RobotLog:

@@ -57,6 +57,7 @@ import gzip
 import os
 import time
 import zlib
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -161,6 +162,29 @@ def encode_data(path: PathArg, what: str, value: Any) -> Any:
 # --- writing ------------------------------------------------------------------------------------------------
 
 
+def checked_record(path: PathArg, topic: str, t: float, data: Mapping[str, Any]) -> Any:
+    """A record's ``data`` as it is written (JSON-ready, non-finite numbers None), after every check a writer
+    makes: the topic, a finite ``t``, a mapping, and the topic's own schema (:data:`TOPIC_CHECKS`)."""
+    check_topic(path, topic)
+    if not is_finite_number(t):
+        raise FormatError(path, None, f"record on {topic!r}: t must be a finite number, got {t!r}")
+    if not isinstance(data, Mapping):
+        raise FormatError(path, None, f"record on {topic!r}: data must be a mapping")
+    encoded = encode_data(path, f"{topic} data", data)
+    check = TOPIC_CHECKS.get(topic)
+    problem = None if check is None else check(encoded)
+    if problem is not None:
+        raise FormatError(path, None, problem)
+    return encoded
+
+
+def check_drop(path: PathArg, topic: str, n: Any) -> None:
+    """What a writer's ``count_drop`` accepts: a topic and a count >= 1."""
+    check_topic(path, topic)
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise FormatError(path, None, f"count_drop: n must be an integer >= 1, got {n!r}")
+
+
 def check_topic(path: PathArg, topic: Any) -> str:
     if not isinstance(topic, str) or not topic or topic.startswith(("_", "/")) or topic.endswith("/"):
         raise FormatError(
@@ -169,14 +193,18 @@ def check_topic(path: PathArg, topic: Any) -> str:
     return topic
 
 
-class RobotLogWriter:
-    """Writes one robot log; use it as a context manager, or call :meth:`close` to write the footer.
+class LogWriter(ABC):
+    """What every robot-log writer does, whatever its container: checks, counts, the flush policy and the footer's
+    figures. A writer subclass puts bytes in its file through four hooks: :meth:`_start` (the header, on the open
+    ``_raw`` file), :meth:`_write_record`, :meth:`_push` (everything so far to the operating system) and
+    :meth:`_finish` (the footer).
 
     The header is on disk as soon as the writer exists. Records are flushed to the operating system every
     ``flush_every_records`` records or, on the next write, once ``flush_interval_s`` has passed, and then
     ``os.fsync``-ed when ``fsync`` is true, so that a power loss costs at most about that much; :meth:`flush` does
     it on demand (a daemon with quiet topics may call it from a timer). An existing file is refused
-    (:class:`FileExistsError`) unless ``overwrite``. Not thread-safe: one writer, one thread.
+    (:class:`FileExistsError`) unless ``overwrite``. Not thread-safe: one writer, one thread. Use it as a context
+    manager, or call :meth:`close` to write the footer.
     """
 
     def __init__(
@@ -204,10 +232,8 @@ class RobotLogWriter:
             raise FormatError(path, None, f"started_unix_s must be a finite number, got {started!r}")
         if flush_every_records < 1 or not flush_interval_s > 0.0:
             raise FormatError(path, None, "flush_every_records must be >= 1 and flush_interval_s > 0")
-        header_line = (
-            f'{{"schema":{_dumps(SCHEMA)},"robot_id":{_dumps(robot_id)},"started_unix_s":{_dumps(float(started))},'
-            f'"source":{_dumps(source)},"meta":{_dumps(encode_data(path, "meta", meta))}}}\n'
-        )
+        self.robot_id, self.source, self.started_unix_s = robot_id, source, float(started)
+        self.meta = encode_data(path, "meta", meta)
         self._flush_every_records = flush_every_records
         self._flush_interval_s = flush_interval_s
         self._fsync = fsync
@@ -218,11 +244,7 @@ class RobotLogWriter:
         self._closed = False
         self._raw: IO[bytes] = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - closed in close()
         try:
-            self._out: IO[bytes] | gzip.GzipFile = self._raw
-            if self.path.name.endswith(".gz"):
-                # No file name and mtime 0 in the gzip header, so equal content gives equal bytes.
-                self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._raw, compresslevel=6, mtime=0)
-            self._out.write(header_line.encode("utf-8"))
+            self._start()
             self.flush()
         except BaseException:
             self._raw.close()
@@ -238,41 +260,21 @@ class RobotLogWriter:
 
     def write(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
         """Append one record. ``data`` may hold numpy values and non-finite floats (written as null)."""
-        if self._closed:
-            raise FormatError(self.path, None, "write() after close()")
-        check_topic(self.path, topic)
-        if not is_finite_number(t):
-            raise FormatError(self.path, None, f"record on {topic!r}: t must be a finite number, got {t!r}")
-        if not isinstance(data, Mapping):
-            raise FormatError(self.path, None, f"record on {topic!r}: data must be a mapping")
-        encoded = encode_data(self.path, f"{topic} data", data)
-        check = TOPIC_CHECKS.get(topic)
-        problem = None if check is None else check(encoded)
-        if problem is not None:
-            raise FormatError(self.path, None, problem)
-        line = f'{{"topic":{_dumps(topic)},"t":{_dumps(float(t))},"data":{_dumps(encoded)}}}\n'
-        self._out.write(line.encode("utf-8"))
+        self._check_open("write()")
+        encoded = checked_record(self.path, topic, t, data)
+        self._write_record(topic, float(t), encoded)
         self._records += 1
-        self._since_flush += 1
-        if self._since_flush >= self._flush_every_records or (
-            time.monotonic() - self._last_flush_s >= self._flush_interval_s
-        ):
-            self.flush()
+        self._wrote()
 
     def count_drop(self, topic: str, n: int = 1) -> None:
         """Count ``n`` records of ``topic`` lost before they could be written; the footer reports them."""
-        if self._closed:
-            raise FormatError(self.path, None, "count_drop() after close()")
-        check_topic(self.path, topic)
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise FormatError(self.path, None, f"count_drop: n must be an integer >= 1, got {n!r}")
+        self._check_open("count_drop()")
+        check_drop(self.path, topic, n)
         self._dropped[topic] = self._dropped.get(topic, 0) + n
 
     def flush(self) -> None:
         """Push everything written so far to the operating system (and to the disk when ``fsync``)."""
-        self._out.flush()  # a GzipFile's flush ends the deflate block, so the bytes so far can be decoded
-        if self._out is not self._raw:
-            self._raw.flush()
+        self._push()
         if self._fsync:
             os.fsync(self._raw.fileno())
         self._since_flush = 0
@@ -287,11 +289,7 @@ class RobotLogWriter:
             end_t = time.time() if t is None else t
             if not is_finite_number(end_t):
                 raise FormatError(self.path, None, f"footer t must be a finite number, got {end_t!r}")
-            footer = {"records": self._records, "dropped": dict(sorted(self._dropped.items()))}
-            line = f'{{"topic":{_dumps(END_TOPIC)},"t":{_dumps(float(end_t))},"data":{_dumps(footer)}}}\n'
-            self._out.write(line.encode("utf-8"))
-            if self._out is not self._raw:
-                self._out.close()  # writes the gzip trailer; leaves the raw file open
+            self._finish(float(end_t), self._records, dict(sorted(self._dropped.items())))
             self._raw.flush()
             if self._fsync:
                 os.fsync(self._raw.fileno())
@@ -307,6 +305,62 @@ class RobotLogWriter:
         # The footer is written even when the recording stopped on an exception: what is in the file is complete
         # and its counts are right, which is all the footer claims.
         self.close()
+
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise FormatError(self.path, None, f"{what} after close()")
+
+    def _wrote(self) -> None:
+        """After each message a subclass wrote: flush when the policy says so."""
+        self._since_flush += 1
+        if self._since_flush >= self._flush_every_records or (
+            time.monotonic() - self._last_flush_s >= self._flush_interval_s
+        ):
+            self.flush()
+
+    @abstractmethod
+    def _start(self) -> None: ...
+
+    @abstractmethod
+    def _write_record(self, topic: str, t: float, encoded: Any) -> None: ...
+
+    @abstractmethod
+    def _push(self) -> None: ...
+
+    @abstractmethod
+    def _finish(self, t: float, records: int, dropped: dict[str, int]) -> None: ...
+
+
+class RobotLogWriter(LogWriter):
+    """Writes one robot log as JSON Lines, gzip-compressed when the name ends in ``.gz`` (see :class:`LogWriter`)."""
+
+    def _start(self) -> None:
+        self._out: IO[bytes] | gzip.GzipFile = self._raw
+        if self.path.name.endswith(".gz"):
+            # No file name and mtime 0 in the gzip header, so equal content gives equal bytes.
+            self._out = gzip.GzipFile(filename="", mode="wb", fileobj=self._raw, compresslevel=6, mtime=0)
+        header_line = (
+            f'{{"schema":{_dumps(SCHEMA)},"robot_id":{_dumps(self.robot_id)},'
+            f'"started_unix_s":{_dumps(self.started_unix_s)},"source":{_dumps(self.source)},'
+            f'"meta":{_dumps(self.meta)}}}\n'
+        )
+        self._out.write(header_line.encode("utf-8"))
+
+    def _write_record(self, topic: str, t: float, encoded: Any) -> None:
+        line = f'{{"topic":{_dumps(topic)},"t":{_dumps(t)},"data":{_dumps(encoded)}}}\n'
+        self._out.write(line.encode("utf-8"))
+
+    def _push(self) -> None:
+        self._out.flush()  # a GzipFile's flush ends the deflate block, so the bytes so far can be decoded
+        if self._out is not self._raw:
+            self._raw.flush()
+
+    def _finish(self, t: float, records: int, dropped: dict[str, int]) -> None:
+        footer = {"records": records, "dropped": dropped}
+        line = f'{{"topic":{_dumps(END_TOPIC)},"t":{_dumps(t)},"data":{_dumps(footer)}}}\n'
+        self._out.write(line.encode("utf-8"))
+        if self._out is not self._raw:
+            self._out.close()  # writes the gzip trailer; leaves the raw file open
 
 
 # --- reading ------------------------------------------------------------------------------------------------
