@@ -192,7 +192,11 @@ class Recorder:
                 print(f"goatd record: warning: no ROS messages for a {topic!r} sample: {exc!r}", file=sys.stderr)
             return
         for name, typename, cdr in made:
-            self._writer.write_ros(name, typename, ros.types.schema(typename), t, cdr)
+            try:
+                self._writer.write_ros(name, typename, ros.types.schema(typename), t, cdr)
+            except FormatError:  # a time MCAP cannot hold: the goatd record was refused for it already
+                self.ros_errors += 1
+                continue
             self.ros_messages += 1
 
     def _drop(self, topic: str, why: str) -> None:

@@ -406,16 +406,16 @@ def test_an_mcap_recording_decodes_completely_with_the_mcap_reader(bridged: Brid
     with out.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == "ros2"
-        for schema, channel, message in reader.iter_messages():
+        # Every message, every channel decoded by mcap-ros2-support (one serialisation, as rosbag2 requires):
+        # goatd's own topics are std_msgs/String holding their JSON, the rest the bridge's ROS messages.
+        for schema, channel, _, ros_msg in reader.iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.message_encoding == "cdr":
-                assert schema is not None and schema.encoding == "ros2msg"
-            else:
-                assert channel.message_encoding == "json" and isinstance(json.loads(message.data), dict)
-        for _, channel, _, ros_msg in reader.iter_decoded_messages(topics=[f"/{NS}/odom", "/diagnostics"]):
-            if channel.topic == f"/{NS}/odom":
+            assert channel.message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg"
+            if channel.topic.startswith(f"/{NS}/goatd/"):
+                assert schema.name == "std_msgs/msg/String" and isinstance(json.loads(ros_msg.data), dict)
+            elif channel.topic == f"/{NS}/odom":
                 assert ros_msg.child_frame_id == f"{NS}/base_link"
-            else:
+            elif channel.topic == "/diagnostics":
                 assert ros_msg.status[0].name == "goatd: loop"
         statistics = reader.get_summary().statistics
     assert counts[f"/{NS}/goatd/state"] == summary["records"]["state"]

@@ -45,16 +45,20 @@ def test_threads_counted_and_tracing_reported_only_when_on() -> None:
             tracemalloc.stop()
 
 
-def test_the_heap_trimmer_trims_on_its_own_thread_and_stops() -> None:
-    from goatd.daemon.process import HeapTrimmer
+def test_the_monitor_samples_and_trims_on_its_own_thread_at_normal_priority_and_stops() -> None:
+    import os
 
-    trimmer = HeapTrimmer(interval_s=0.05)
-    trimmer.start()
+    from goatd.daemon.process import ProcessMonitor
+
+    monitor = ProcessMonitor(sample_every_s=0.02, trim_every_s=0.05)
+    monitor.start()
     deadline = time.monotonic() + 10.0
-    while trimmer.trims < 2 and time.monotonic() < deadline:
+    while monitor.trims < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
-    trimmer.stop()
-    assert trimmer.trims >= 2 and trimmer.last_s is not None and trimmer.last_s >= 0.0
-    stats = process_stats(trimmer)
-    assert stats["heap_trims"] == trimmer.trims and stats["heap_trim_s"] == trimmer.last_s
-    assert not any(t.name == "goatd-heap-trim" for t in threading.enumerate())
+    thread = next(t for t in threading.enumerate() if t.name == "goatd-process-monitor")
+    assert thread.native_id is not None and os.sched_getscheduler(thread.native_id) == os.SCHED_OTHER
+    monitor.stop()
+    assert monitor.trims >= 2 and monitor.last_trim_s is not None and monitor.last_trim_s >= 0.0
+    latest = monitor.latest
+    assert latest["rss_kb"] > 0 and latest["heap_trims"] >= 1
+    assert not any(t.name == "goatd-process-monitor" for t in threading.enumerate())

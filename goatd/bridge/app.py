@@ -38,7 +38,7 @@ from goatd.zenoh_session import key
 log = logging.getLogger("goatd.bridge")
 
 GOATD_TOPICS: Final = ("state", "sensors", "diag", "mocap")
-"""What the bridge hears from goatd; ``mocap`` (the simulator's truth) goes to Foxglove only, as JSON."""
+"""What the bridge hears from goatd; ``mocap`` is the simulator's truth (``mocap_markers``), when it runs."""
 CMD_VEL: Final = "cmd_vel"
 QUEUE_SIZE: Final = 2000
 """Samples waiting for the worker: 10 s of state and sensors at 100 Hz."""
@@ -64,7 +64,12 @@ class Bridge:
         self.received: Counter[str] = Counter()
         self.published: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
-        """goatd samples lost: the queue was full, or the payload was not a JSON object."""
+        """goatd samples the worker could not convert: not a JSON object, or a conversion failed."""
+        self.queue_full: Counter[str] = Counter()
+        """goatd samples lost before the worker saw them (counted on Zenoh's threads, apart from ``dropped``)."""
+        self.conversion_errors = 0
+        self._warned = (0, 0)
+        """(lost, rejected) at the last diagnostics: the bridge's status warns while they grow."""
         self.cmd_vel = {"forwarded": 0, "rejected": 0}
         self.last_rejection: str | None = None
         self.translator = Translator(self.types, self.namespace, self.robot, cfg.motors.wheels.radius_m)
@@ -99,8 +104,15 @@ class Bridge:
             subscriber.undeclare()
         self._subscribers.clear()
         if self._worker is not None:
-            self._queue.put(_STOP)
-            self._worker.join(timeout=5.0)
+            # What is still queued is stale by now: discarded, not converted, so the stop is quick (systemd's
+            # TimeoutStopSec), and not counted as lost (the bridge is leaving, the samples were never due).
+            while True:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    break
+            self._queue.put_nowait(_STOP)
+            self._worker.join(timeout=2.0)
             self._worker = None
         if self._node is not None:
             self._node.close()
@@ -118,7 +130,7 @@ class Bridge:
         return {
             "received": dict(self.received),
             "published": dict(self.published),
-            "dropped": dict(self.dropped),
+            "dropped": dict(self.dropped + self.queue_full),
             "cmd_vel": dict(self.cmd_vel),
             "publish_errors": sum(p.errors for p in self._publishers.values()),
         }
@@ -130,7 +142,7 @@ class Bridge:
             try:
                 self._queue.put_nowait((topic, sample.payload.to_bytes()))
             except queue.Full:
-                self.dropped[topic] += 1
+                self.queue_full[topic] += 1
 
         return on_sample
 
@@ -140,7 +152,9 @@ class Bridge:
             try:
                 self._handle(topic, payload)
             except Exception:  # a bug in a conversion must cost one sample, not the bridge
-                log.exception("converting a %s sample", topic)
+                self.conversion_errors += 1
+                if self.conversion_errors <= 10 or self.conversion_errors % 1000 == 0:
+                    log.exception("converting a %s sample (%d failed so far)", topic, self.conversion_errors)
                 self.dropped[topic] += 1
 
     def _handle(self, topic: str, payload: bytes) -> None:
@@ -170,15 +184,17 @@ class Bridge:
 
     def _status(self) -> Any:
         status = self.types.cls("diagnostic_msgs/msg/DiagnosticStatus")
-        dropped = sum(self.dropped.values())
+        lost = sum(self.dropped.values()) + sum(self.queue_full.values())
+        growing = (lost, self.cmd_vel["rejected"]) != self._warned
+        self._warned = (lost, self.cmd_vel["rejected"])
         return convert.diagnostic_status(
             self.types,
-            status.WARN if dropped or self.cmd_vel["rejected"] else status.OK,
+            status.WARN if growing else status.OK,
             "goatd: bridge",
             self.last_rejection or "ok",
             hardware_id=self.robot,
             values={
-                "dropped": dict(self.dropped),
+                "dropped": dict(self.dropped + self.queue_full),
                 "cmd_vel_forwarded": self.cmd_vel["forwarded"],
                 "cmd_vel_rejected": self.cmd_vel["rejected"],
             },

@@ -35,7 +35,7 @@ from goatd.base import schema
 from goatd.daemon import DaemonError
 from goatd.daemon.config import Config
 from goatd.daemon.controller import Controller
-from goatd.daemon.process import HeapTrimmer, process_stats
+from goatd.daemon.process import ProcessMonitor
 from goatd.daemon.realtime import enter_realtime
 from goatd.daemon.scheduler import TickLoop, motor_names
 from goatd.daemon.telemetry import Telemetry
@@ -92,7 +92,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
     session: Any = None
     telemetry: Telemetry | None = None
     tick: TickLoop | None = None
-    trimmer = HeapTrimmer()
+    monitor = ProcessMonitor()
     try:
         notifier.status("starting the IMU")
         imu.start()
@@ -119,6 +119,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
         telemetry = Telemetry(session, cfg.robot.id, handlers, config_json)
         # Last, on this thread: every thread started so far keeps normal scheduling; the bus worker, started by
         # the first tick, inherits this one's.
+        monitor.start()
         scheduling = enter_realtime(cfg.daemon.realtime_priority)
         tick = TickLoop(
             controller,
@@ -134,7 +135,7 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
                 },
                 "scheduling": scheduling,
                 "security": security,
-                "process": process_stats(trimmer),
+                "process": monitor.latest,
             },
         )
         # Start-up garbage (torch, the model, zenoh) is never collected again: keep the collector off it.
@@ -143,11 +144,10 @@ async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -
         elapsed = time.monotonic() - started
         notifier.ready(f"running at {cfg.control.rate_hz:g} Hz, {scheduling} (bring-up {elapsed:.1f} s)")
         log.info("ready: %s at %g Hz, %s, bring-up %.2f s", cfg.robot.id, cfg.control.rate_hz, scheduling, elapsed)
-        trimmer.start()
         await tick.run(stop)
     finally:
         notifier.stopping("stopping: wheels to zero, torque off")
-        trimmer.stop()
+        monitor.stop()
         log.debug("teardown: stopping the motors")
         if tick is not None:
             tick.shutdown()

@@ -53,28 +53,30 @@ def _malloc_trim() -> Any:
     return function
 
 
-class HeapTrimmer:
-    """Hands the C heap's free pages back to the kernel every ``interval_s`` (glibc's ``malloc_trim(0)``), on a
-    thread of its own, off the tick.
+class ProcessMonitor:
+    """The daemon's footprint, sampled on a thread of its own at normal priority: :attr:`latest` (what
+    ``diag.process`` shows) every ``sample_every_s``, and the C heap's free pages handed back to the kernel every
+    ``trim_every_s`` (glibc's ``malloc_trim(0)``).
 
-    Why: in the hour's soak the daemon's RSS grew 2.9 MB while neither Python's objects nor what malloc had handed
-    out did (``diag.process``): glibc kept the pages of freed blocks (zenoh's buffers, torch's temporaries, the
-    bus thread's) in its arenas. ``malloc_trim`` takes ~0.2 ms here and holds each arena's lock meanwhile, so a
-    ``malloc`` on another thread may wait that long, twice a minute. A no-op where glibc is not the C library.
+    Why the trim: in the hour's soak the daemon's RSS grew 2.9 MB while neither Python's objects nor what malloc
+    had handed out did: glibc kept the pages of freed blocks (zenoh's buffers, torch's temporaries, the bus
+    thread's) in its arenas. Why a thread of its own: ``mallinfo2`` and ``malloc_trim`` take each arena's lock,
+    and a ``malloc`` on the tick thread would wait behind them. Start it before the loop enters SCHED_FIFO, so
+    that it keeps normal scheduling (threads inherit their creator's). A trim takes ~0.2 ms here.
     """
 
-    def __init__(self, interval_s: float = TRIM_INTERVAL_S) -> None:
-        self.interval_s = interval_s
+    def __init__(self, sample_every_s: float = 1.0, trim_every_s: float = TRIM_INTERVAL_S) -> None:
+        self.sample_every_s, self.trim_every_s = sample_every_s, trim_every_s
         self.trims = 0
-        self.last_s: float | None = None
+        self.last_trim_s: float | None = None
         """How long the latest trim took."""
         self._trim = _malloc_trim()
+        self.latest: dict[str, Any] = process_stats()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="goatd-heap-trim", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="goatd-process-monitor", daemon=True)
 
     def start(self) -> None:
-        if self._trim is not None:
-            self._thread.start()
+        self._thread.start()
 
     def stop(self) -> None:
         self._stop.set()
@@ -82,11 +84,16 @@ class HeapTrimmer:
             self._thread.join(timeout=1.0)
 
     def _run(self) -> None:
-        while not self._stop.wait(self.interval_s):
-            started = time.perf_counter()
-            self._trim(0)
-            self.last_s = time.perf_counter() - started
-            self.trims += 1
+        next_trim = time.monotonic() + self.trim_every_s
+        while not self._stop.wait(self.sample_every_s):
+            if self._trim is not None and time.monotonic() >= next_trim:
+                started = time.perf_counter()
+                self._trim(0)
+                self.last_trim_s = time.perf_counter() - started
+                self.trims += 1
+                next_trim += self.trim_every_s
+            # One assignment: the tick thread reads whichever dict is there.
+            self.latest = {**process_stats(), "heap_trims": self.trims, "heap_trim_s": self.last_trim_s}
 
 
 def malloc_kb() -> tuple[int, int] | None:
@@ -106,11 +113,11 @@ def rss_kb() -> int | None:
         return None
 
 
-def process_stats(trimmer: HeapTrimmer | None = None) -> dict[str, Any]:
+def process_stats() -> dict[str, Any]:
     """``rss_kb``; ``py_blocks`` (memory blocks Python's allocator holds); ``threads`` (Python threads alive);
     ``traced_kb`` (bytes tracemalloc sees allocated, in kB) when tracing; ``malloc_in_use_kb`` and
-    ``malloc_heap_kb`` (see :func:`malloc_kb`); ``heap_trims`` and ``heap_trim_s`` (the trimmer's count and its
-    latest duration)."""
+    ``malloc_heap_kb`` (see :func:`malloc_kb`); ``heap_trims`` and ``heap_trim_s`` (:class:`ProcessMonitor`'s
+    count and its latest duration; ``None`` here)."""
     traced = tracemalloc.get_traced_memory()[0] // 1024 if tracemalloc.is_tracing() else None
     heap = malloc_kb()
     return {
@@ -120,6 +127,6 @@ def process_stats(trimmer: HeapTrimmer | None = None) -> dict[str, Any]:
         "traced_kb": traced,
         "malloc_in_use_kb": None if heap is None else heap[0],
         "malloc_heap_kb": None if heap is None else heap[1],
-        "heap_trims": None if trimmer is None else trimmer.trims,
-        "heap_trim_s": None if trimmer is None else trimmer.last_s,
+        "heap_trims": None,
+        "heap_trim_s": None,
     }
