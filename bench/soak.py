@@ -146,6 +146,9 @@ class Report:
     unrecovered: list[str] = field(default_factory=list)
     rss_kb: list[tuple[float, int]] = field(default_factory=list)
     rss_growth_after_warmup_kb: int | None = None
+    rss_peak_second_half_over_first_kb: int | None = None
+    """The peak RSS of the run's second half after warm-up, less the first half's: about 0 when the memory has
+    settled, whatever the allocator's ups and downs within each half."""
     rss_slope_kb_per_h: float | None = None
     """Least-squares slope of RSS after warm-up: less at the mercy of one sample than last minus first."""
     process: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
@@ -243,6 +246,11 @@ def soak(
     after = [(t, kb) for t, kb in report.rss_kb if t >= settled]
     if len(after) >= 2:
         report.rss_growth_after_warmup_kb = after[-1][1] - after[0][1]
+        middle = (after[0][0] + after[-1][0]) / 2.0
+        first_half = [kb for t, kb in after if t < middle]
+        second_half = [kb for t, kb in after if t >= middle]
+        if first_half and second_half:
+            report.rss_peak_second_half_over_first_kb = max(second_half) - max(first_half)
         slope_kb_per_s = float(np.polyfit([t for t, _ in after], [kb for _, kb in after], 1)[0])
         report.rss_slope_kb_per_h = round(slope_kb_per_s * 3600.0, 1)
     heap = [p for t, p in report.process if t >= settled]
@@ -292,6 +300,7 @@ def report_markdown(r: Report, *, when: str) -> str:
         "|---|---|---|",
         f"| daemon alive at the end | {'yes' if r.alive else 'NO'} | yes |",
         f"| RSS growth after {r.warmup_s / 60:.0f} min warm-up | {growth} | < 1 MB |",
+        f"| RSS peak, second half after warm-up less the first | {r.rss_peak_second_half_over_first_kb} kB | |",
         f"| RSS slope after warm-up (least squares) | {r.rss_slope_kb_per_h} kB/h | |",
         f"| Python allocator blocks, growth after warm-up | {r.py_blocks_growth_after_warmup} | |",
         f"| tracemalloc's bytes, growth after warm-up | {r.traced_growth_after_warmup_kb} kB | |",
