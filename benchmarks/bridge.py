@@ -1,6 +1,7 @@
 """What the bridge costs the daemon: ``goatd run`` at 100 Hz on ``goatd sim``, measured in windows without and
-with ``goatd bridge`` running beside it (its own process, Foxglove server on, every ROS 2 topic subscribed by a
-peer in this process so that the bridge really publishes), alternating without / with / without, in one run.
+with ``goatd bridge`` running beside it (its own process at the unit's Nice=10, Foxglove server on, every ROS 2
+topic subscribed by a peer in this process so that the bridge really publishes), alternating without / with /
+without, in one run.
 
 Per window: the daemon's lateness and tick time (median and p99, from ``state.timing``), overruns (ticks whose
 work ran past the next deadline), the daemon's CPU and, with the bridge, the bridge's CPU (user + system, share of
@@ -9,6 +10,7 @@ one core) and the ROS messages this process received from it.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -26,6 +28,8 @@ RATE_HZ = 100.0
 PRIORITY = 20
 WARM_UP_S = 3.0
 MEASURE_S = 20.0
+BRIDGE_NICE = 10
+"""As systemd/goatd-bridge.service runs it (Nice=10)."""
 BRIDGE_START_S = 8.0
 """Python, rosbags' typestore and the Foxglove server: the bridge's start, before a window opens."""
 
@@ -84,6 +88,7 @@ def _with_bridge(tmp: Path, run: Daemon) -> dict[str, float]:
         [sys.executable, "-m", "goatd", "bridge", "--config", str(config)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: os.nice(BRIDGE_NICE),  # noqa: PLW1509 -- os.nice only: safe before exec
     ) as bridge:
         ros = open_session(
             ZenohSettings(connect=(f"tcp/127.0.0.1:{ros_port}",), listen=("tcp/127.0.0.1:0",), multicast_scouting=False)
