@@ -20,12 +20,13 @@ The recipe is the paper's (§II-B, §III):
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import random
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, TextIO
+from typing import Any, Final, TextIO
 
 import numpy as np
 import numpy.typing as npt
@@ -81,6 +82,28 @@ class TrainResult:
 # --- data ---------------------------------------------------------------------------------------------------
 
 
+FALLEN_GRAVITY_Z: Final = -0.5
+"""Gravity's Z in the compliance-centric frame above this is a frame tipped more than 60° off upright: fallen over.
+The frame's Z is the ring's normal, so every shape stands at −1 and the rolling sphere of make data's set stays
+below −0.9 (its frame rocks, it does not turn over)."""
+FALLEN_S: Final = 1.0
+"""Tipped this long, the robot lies on its side or its back, not in a pose the estimator drives from."""
+
+
+def fall_row(run: RunData) -> int | None:
+    """The first row of the first stretch of :data:`FALLEN_S` in which the frame is tipped beyond 60°, or None."""
+    tipped = run.target_valid & (
+        np.nan_to_num(run.targets[:, contract.GRAVITY_SLICE][:, 2], nan=-1.0) > FALLEN_GRAVITY_Z
+    )
+    need = max(1, round(FALLEN_S * contract.RATE_HZ))
+    run_length = 0
+    for i, flag in enumerate(tipped):
+        run_length = run_length + 1 if flag else 0
+        if run_length >= need:
+            return i - need + 1
+    return None
+
+
 def trainable(runs: Sequence[RunData]) -> tuple[list[RunData], list[RunData]]:
     """The runs fit to train on, and the moving runs left out because their log and take could not be aligned.
 
@@ -88,12 +111,27 @@ def trainable(runs: Sequence[RunData]) -> tuple[list[RunData], list[RunData]]:
     inputs (the clocks disagree by up to several seconds): a morph's shape, a knock's motion labelled on the wrong
     rows teaches the network that the sensors do not tell the state. A static run keeps its prior: its targets
     barely change over the offset. A run skipped here is trained on once a manual offset aligns it.
+
+    A run in which the robot fell over (:func:`fall_row`) is kept up to the fall: what follows is a robot on its
+    side, whose targets (gravity through the ring, angular rates of 10 rad/s while it tumbles) are tens of
+    standard deviations out and would decide the loss. A lab ends the session there; a DAgger rollout, driven by
+    an estimator that is still learning, sometimes tips the robot (one of make train's twelve did).
     """
     kept: list[RunData] = []
     skipped: list[RunData] = []
     for run in runs:
         unaligned = not run.alignment.get("confident", True) and run.meta.get("kind") != "static"
-        (skipped if unaligned else kept).append(run)
+        if unaligned:
+            skipped.append(run)
+            continue
+        fall = fall_row(run)
+        if fall is not None:
+            valid = run.target_valid.copy()
+            valid[fall:] = False
+            meta = {**run.meta, "cut_at_fall_row": fall}
+            kept.append(dataclasses.replace(run, target_valid=valid, meta=meta))
+        else:
+            kept.append(run)
     return kept, skipped
 
 

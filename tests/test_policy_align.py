@@ -12,6 +12,7 @@ import pytest
 
 from bench.sim import scenario as scenarios
 from bench.sim.dataset import RunSpec, generate_run
+from bench.sim.randomisation import Randomise
 from drivers.dynamixel.settings import MotorsSettings
 from goatd.base.errors import GoatdError
 from goatd.base.formats.motive_csv import read_motive_csv
@@ -24,17 +25,26 @@ pytestmark = pytest.mark.timeout(90)
 
 DYNAMIC = ("g_yawing_in_place", 40.0, 1)
 STATIC = ("a_static_circle", 15.0, 2)
+ROLLING = ("rolling_slope_sphere", 30.0, 2)
+"""Randomised as in make data's seed 2: the circle tips into the sphere on a slope. Its yaw rate and speed drop
+out once the frame tips and its width lags the tendons: the motion and shape channels peak within 0.1 s of the
+truth but no higher than their own side lobes (ratio 1.25), so by default it is never trained on."""
 STILL = ("b_static_rover", 15.0, 2)
 """Settled before the take starts and never moved: nothing to correlate (the circle starts from its built pose and
 settles on camera, which the alignment can use)."""
 
 
-def sim_run(factory: pytest.TempPathFactory, scenario: str, duration_s: float, seed: int) -> Path:
+def sim_run(
+    factory: pytest.TempPathFactory, scenario: str, duration_s: float, seed: int, *, randomise: bool = False
+) -> Path:
     """A simulated run in the session's temporary directory (shared with test_policy_build); its path stem."""
     out = factory.getbasetemp() / "policy-sim"
-    stem = out / "train" / f"{scenario}__s{seed}"
+    loaded = dataclasses.replace(scenarios.load(scenario), duration_s=duration_s)
+    if randomise:
+        loaded = loaded.randomised(Randomise())
+    stem = out / "train" / f"{loaded.name}__s{seed}"
     if not stem.with_suffix(".truth.json").exists():
-        spec = RunSpec(dataclasses.replace(scenarios.load(scenario), duration_s=duration_s), seed, "train")
+        spec = RunSpec(loaded, seed, "train")
         generate_run(spec, out, motors=MotorsSettings())
     return stem
 
@@ -116,6 +126,18 @@ def test_a_yawing_run_is_aligned_within_10_ms(tmp_path_factory: pytest.TempPathF
     # The take's time of a robot time, and back.
     t = float(arrays["t"][100])
     assert result.take_time_s(t) == pytest.approx(t + result.offset_s - start)
+
+
+def test_a_rolling_sphere_is_placed_by_its_acceleration(tmp_path_factory: pytest.TempPathFactory) -> None:
+    stem = sim_run(tmp_path_factory, *ROLLING, randomise=True)
+    arrays, targets, start = _inputs(stem)
+    # By default the motion and shape channels decide alone, and they are not confident here.
+    assert not align(arrays, targets, start).confident  # type: ignore[arg-type]
+    result = align(arrays, targets, start, acceleration_fallback=True)  # type: ignore[arg-type]
+    assert result.method == "xcorr" and result.confident, result.note
+    assert "acceleration" in result.note
+    # The payload follows the frame's jolts a little late: within 0.1 s, not the yawing run's 10 ms.
+    assert abs(result.offset_s - _truth(stem)) <= 0.1, result.note
 
 
 def test_a_still_run_falls_back_to_the_clock_prior_flagged(tmp_path_factory: pytest.TempPathFactory) -> None:

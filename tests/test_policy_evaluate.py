@@ -6,7 +6,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import pytest
@@ -586,8 +586,8 @@ def test_goatd_eval_embeds_the_unforeseen_figures_in_both_artefacts(
     renamed = {"a_static_circle": "u_rover_detached", "g_yawing_in_place": "u_wheel_half"}
     real_build_split = build.build_split
 
-    def faulty_split(root: Path, split: str) -> list[RunData]:
-        runs = real_build_split(root, split)
+    def faulty_split(root: Path, split: str, **kwargs: Any) -> list[RunData]:
+        runs = real_build_split(root, split, **kwargs)
         if split != "test":
             return runs
         return [

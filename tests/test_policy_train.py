@@ -83,6 +83,20 @@ def test_a_moving_run_that_could_not_be_aligned_is_left_out_of_training_and_a_st
     assert [r.name for r in skipped] == ["moving_lost"]
 
 
+def test_a_run_in_which_the_robot_fell_over_is_trained_on_up_to_the_fall() -> None:
+    upright, fallen, brief = _run("upright", "a", 1, n=200), _run("fallen", "a", 2, n=200), _run("brief", "a", 3, n=200)
+    for r in (upright, fallen, brief):
+        r.targets[:, contract.GRAVITY_SLICE] = (0.0, 0.0, -1.0)
+    fallen.targets[120:, contract.GRAVITY_SLICE] = (0.0, 1.0, 0.0)  # on its side from row 120 on
+    brief.targets[50:60, contract.GRAVITY_SLICE] = (0.0, 0.0, 1.0)  # 0.5 s upside down (a tumble), then upright
+    kept, skipped = trainable([upright, fallen, brief])
+    assert not skipped and [r.name for r in kept] == ["upright", "fallen", "brief"]
+    assert np.array_equal(kept[0].mask, upright.mask) and np.array_equal(kept[2].mask, brief.mask)
+    assert kept[1].meta["cut_at_fall_row"] == 120
+    assert kept[1].mask[:120].sum() == fallen.mask[:120].sum() and not kept[1].mask[120:].any()
+    assert fallen.mask[120:].all(), "the run given is not changed"
+
+
 def test_short_training_learns_and_exports_an_artefact_that_steps_like_the_model(tmp_path: Path) -> None:
     runs = [_run(f"s_{i}", "s", i) for i in range(6)]
     settings = TrainSettings(epochs=8, patience=8, batch=4, segment=100, copies=1, budget_s=90.0)

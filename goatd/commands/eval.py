@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="test", help="split to score (default: test)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.add_argument(
+        "--align-acceleration",
+        action="store_true",
+        help="align runs the motion and shape channels cannot with the IMU's acceleration too (policy/data/align.py)",
+    )
+    parser.add_argument(
         "--embed-metrics",
         action="store_true",
         help="write the headline and unforeseen-fault figures into the artefacts' metadata (make train does, "
@@ -52,15 +57,16 @@ def run(args: argparse.Namespace) -> int:
 
     from goatd.base import jsonsafe
     from policy import baseline, export
-    from policy.data.build import build_split, read_manifest
+    from policy.data.build import BuildOptions, build_split, read_manifest
     from policy.evaluation.report import write_reports
     from policy.evaluation.scoring import EstimatorReport, GyroCorrectedStepper, evaluate
     from policy.evaluation.unforeseen import embedded_metrics, unforeseen_faults
 
-    test_runs = build_split(data, args.split)
+    options = BuildOptions(acceleration_fallback=args.align_acceleration)
+    test_runs = build_split(data, args.split, options=options)
     if not test_runs:
         raise EvalInputError(f"{data}: the {args.split!r} split has no runs")
-    train_runs = build_split(data, "train")
+    train_runs = build_split(data, "train", options=options)
 
     reports: dict[str, EstimatorReport] = {}
     estimator = export.load(args.model)

@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="artefact path (default policy/goat_estimator.pt, or _ungated.pt)")
     parser.add_argument("--ungated", action="store_true", help="the ablation: the same network without the gate")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--align-acceleration",
+        action="store_true",
+        help="align runs the motion and shape channels cannot with the IMU's acceleration too (policy/data/align.py)",
+    )
     parser.add_argument("--epochs", type=int, default=80, help="at most this many epochs (early stopping)")
     parser.add_argument("--budget-s", type=float, default=12 * 60.0, help="wall-clock budget for training")
     parser.add_argument(
@@ -38,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
     from goatd.base.revision import git_revision
     from policy import export
-    from policy.data.build import build_split, read_manifest
+    from policy.data.build import BuildOptions, build_split, read_manifest
     from policy.train import TrainSettings, summary, train, trainable
 
     if args.epochs < 1 or not args.budget_s > 0:
@@ -48,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     datasets = args.data or ["data/sim"]
     manifests = [read_manifest(path) for path in datasets]
-    runs, unaligned = trainable([run for path in datasets for run in build_split(path, "train")])
+    options = BuildOptions(acceleration_fallback=args.align_acceleration)
+    runs, unaligned = trainable([run for path in datasets for run in build_split(path, "train", options=options)])
     print(
         f"goatd train: {len(runs)} training runs from {len(datasets)} dataset(s) read in "
         f"{time.monotonic() - started:.0f} s",
@@ -56,6 +62,13 @@ def run(args: argparse.Namespace) -> int:
     )
     for run in unaligned:
         print(f"goatd train: left out {run.name}: moving, not aligned ({run.alignment.get('note')})", file=sys.stderr)
+    for run in runs:
+        if "cut_at_fall_row" in run.meta:
+            print(
+                f"goatd train: {run.name}: the robot fell over at row {run.meta['cut_at_fall_row']}; "
+                "trained on up to there",
+                file=sys.stderr,
+            )
     if not runs:
         print("goatd train: no training run is aligned; give manual offsets or record more motion", file=sys.stderr)
         return 1
@@ -71,7 +84,11 @@ def run(args: argparse.Namespace) -> int:
         "rollouts": [_dataset(path, manifest) for path, manifest in zip(datasets[1:], manifests[1:], strict=True)],
         "git_revision": git_revision(),
         "created_unix_s": time.time(),
-        "training": {**summary(result), "left_out_unaligned": [run.name for run in unaligned]},
+        "training": {
+            **summary(result),
+            "left_out_unaligned": [run.name for run in unaligned],
+            "cut_at_fall": {run.name: run.meta["cut_at_fall_row"] for run in runs if "cut_at_fall_row" in run.meta},
+        },
         "metrics": {"validation_frame_point_rmse_mm": result.validation_frame_point_rmse_mm},
     }
     written = export.export(result.model, out, metadata)

@@ -15,16 +15,32 @@ cameras, both turned into the same physical quantities:
     channel 2  forward speed (m/s)
                robot: the mean rim speed of the four wheels
                mocap: the frame origin's velocity along the frame's X
+    channel 3  shape (m/s)
+               robot: the rate of the tendons' mean length
+               mocap: the rate of the width W
+    channel 4  acceleration (m/s², scaled by ACCEL_WEIGHT_S into m/s)
+               robot: the magnitude of the IMU's free acceleration (ENU, gravity removed), stamped t − age_s
+               mocap: the magnitude of the frame origin's acceleration
 
-The yaw rate carries turning runs, the speed driving runs; a rigid payload and wheel slip change amplitudes, not
-timing. Both channels go onto one 10 ms grid (robot clock), and for every lag L in the searched window the
-normalised (Pearson) correlation over the overlap, pooled over the channels, is::
+The yaw rate carries turning runs, the speed driving runs, the shape morphs; a rigid payload and wheel slip
+change amplitudes, not timing. Both sides go onto one 10 ms grid (robot clock), and for every lag L in the
+searched window the normalised (Pearson) correlation over the overlap, pooled over the channels, is::
 
     ρ(L) = Σ_c cov_c(L) / sqrt(Σ_c var_a,c(L) · Σ_c var_b,c(L))
 
 computed for all lags at once with FFTs of the masked signals, their squares and the masks (only the samples both
 recordings have count, so the recordings' different start and stop times and occlusions do no harm). The peak is
 refined to a fraction of the grid step by a parabola through it and its neighbours.
+
+With ``acceleration_fallback`` (off by default), the channels are tried in turn, since the acceleration is the
+least exact: the payload hangs on cords and
+follows the frame's jolts up to ~0.1 s late. Channels 1–3 alone decide wherever they are confident. Where they
+are not (a frame that tips into the sphere drops channels 1–2; a slow morph gives a broad peak), all four
+pooled; failing that, channels 1–3 and channel 4 alone each peaking at ρ ≥ ``min_correlation`` within
+``AGREE_S`` of each other (and of the pooled peak), two independent answers confirming one another.
+On make data's simulated set this places all 16 moving training runs, within 0.1 s of the generator's truth
+(channels 1–3 alone: 5 left out, both morphs and both rolling spheres among them), and 19 of the 21 moving
+held-out runs; the two rolling spheres held out stay unplaced.
 
 Confidence: the peak's height ρ* and its ratio to the best correlation outside its main lobe (the lags around the
 peak where ρ > ρ*/2, at least ±0.5 s). A run with no motion (a static shape) has nothing to correlate: ρ* is low
@@ -72,6 +88,17 @@ the correlation is normalised, and this weight only sets the channel's share aga
 is what places a run that morphs standing still, where neither yaw nor speed moves. At 1.0 it outweighed the
 motion of a rolling sphere (whose width lags its tendons) and placed those runs a second off with confidence;
 at 0.5 morphs still align within ~35 ms and the rolling runs are flagged instead (measured on make data's set)."""
+ACCEL_WEIGHT_S: Final = 0.1
+"""Scale of the acceleration channel (m/s² → m/s): the magnitude of the payload's free acceleration (the MTi's,
+gravity removed) against the magnitude of the frame origin's. The payload hangs on cords, so it follows the
+frame's pushes a little late (up to ~0.1 s), and this channel would pull a driving run's offset by that much;
+it is only consulted when the motion and shape channels alone are not confident (:func:`align`), which are the
+runs where the frame tips, rolls or morphs and knocks and jolts are all there is to go by."""
+ACCEL: Final = 3
+"""The acceleration channel's column in :class:`MotionSignals`; the columns before it are yaw rate, speed, shape."""
+AGREE_S: Final = 0.1
+"""Two independent correlations (motion and shape channels; acceleration alone) whose peaks lie this close
+confirm each other, where neither stands out from its own side lobes (a slow morph's broad peak)."""
 STRONG_CORRELATION: Final = 0.9
 STRONG_PEAK_RATIO: Final = 1.2
 """A peak this high is trusted with a smaller margin over the rest: periodic driving (forward and back on a
@@ -200,9 +227,33 @@ def robot_motion(arrays: dict[str, npt.NDArray[Any]]) -> MotionSignals:
     speed = np.mean(np.asarray(arrays["wheels.velocity_m_s"], dtype=np.float64), axis=1)
     tendon = np.mean(np.asarray(arrays["winches.tendon_length_m"], dtype=np.float64), axis=1)
     tendon_rate = np.gradient(tendon, t) if t.shape[0] > 1 else np.zeros_like(t)
+    accel = np.linalg.norm(np.asarray(arrays["imu.free_acceleration_m_s2"], dtype=np.float64), axis=1)
+    if np.count_nonzero(ok) >= 2:
+        accel_at_t = np.interp(t, t_imu[order], accel[ok][order], left=np.nan, right=np.nan)
+        accel_at_t[~ok] = np.nan
+    else:
+        accel_at_t = np.full_like(t, np.nan)
     return MotionSignals(
-        t, np.stack([YAW_RATE_LEVER_M * yaw_at_t, SPEED_WEIGHT * speed, SHAPE_WEIGHT * tendon_rate], axis=1)
+        t,
+        np.stack(
+            [
+                YAW_RATE_LEVER_M * yaw_at_t,
+                SPEED_WEIGHT * speed,
+                SHAPE_WEIGHT * tendon_rate,
+                ACCEL_WEIGHT_S * accel_at_t,
+            ],
+            axis=1,
+        ),
     )
+
+
+def origin_acceleration_m_s2(targets: FrameTargets) -> FloatArray:
+    """(N, 3) the frame origin's acceleration in the world: central differences of its velocity, itself smoothed."""
+    t = targets.times_s
+    if t.shape[0] < 3:
+        return np.full((t.shape[0], 3), np.nan)
+    velocity = ema(np.gradient(targets.origin_m, t, axis=0), ema_alpha(float(np.median(np.diff(t))), 0.05))
+    return np.asarray(np.gradient(velocity, t, axis=0), dtype=np.float64)
 
 
 def mocap_motion(targets: FrameTargets, start_unix_s: float) -> MotionSignals:
@@ -210,11 +261,13 @@ def mocap_motion(targets: FrameTargets, start_unix_s: float) -> MotionSignals:
     width = width_m(targets.targets)
     t = targets.times_s
     width_rate = np.gradient(width, t) if t.shape[0] > 1 else np.zeros_like(t)
+    accel = np.linalg.norm(origin_acceleration_m_s2(targets), axis=1)
     values = np.stack(
         [
             YAW_RATE_LEVER_M * targets.world_yaw_rate_rad_s,
             SPEED_WEIGHT * targets.targets[:, 36],
             SHAPE_WEIGHT * width_rate,
+            ACCEL_WEIGHT_S * accel,
         ],
         axis=1,
     )
@@ -245,6 +298,10 @@ def _on_grid(signals: MotionSignals, grid_s: FloatArray) -> FloatArray:
     values = v[lo] + w * (v[hi] - v[lo])
     out[inside] = values[inside]
     return out
+
+
+def _per_channel(values: FloatArray, alpha: float) -> FloatArray:
+    return np.column_stack([ema(values[:, c], alpha) for c in range(values.shape[1])])
 
 
 def _xcorr(a: FloatArray, b: FloatArray, size: int) -> FloatArray:
@@ -285,7 +342,7 @@ def cross_correlate(
     va, vb = _on_grid(a, grid_a), _on_grid(b, grid_b)
     if smooth_s > 0.0:
         alpha = ema_alpha(step_s, smooth_s)
-        va, vb = ema(va, alpha), ema(vb, alpha)
+        va, vb = _per_channel(va, alpha), _per_channel(vb, alpha)
     # Masks per channel: a tipped frame drops its motion channels while its width still counts.
     ma = np.isfinite(va).astype(np.float64)
     mb = np.isfinite(vb).astype(np.float64)
@@ -366,6 +423,17 @@ def cross_correlate(
     )
 
 
+def _channels(signals: MotionSignals, which: slice) -> MotionSignals:
+    return MotionSignals(signals.times_s, signals.values[:, which])
+
+
+def _try_correlate(a: MotionSignals, b: MotionSignals, window: dict[str, float]) -> Correlation | None:
+    try:
+        return cross_correlate(a, b, **window)
+    except AlignmentError:
+        return None
+
+
 # --- the alignment ------------------------------------------------------------------------------------------
 
 
@@ -380,6 +448,7 @@ def align(
     min_correlation: float = MIN_CORRELATION,
     min_peak_ratio: float = MIN_PEAK_RATIO,
     on_low_confidence: Literal["prior", "raise"] = "prior",
+    acceleration_fallback: bool = False,
 ) -> Alignment:
     """Place a take (its frame targets, captured from ``start_unix_s`` on the mocap clock) on a robot log's clock.
 
@@ -388,7 +457,8 @@ def align(
     when its peak is at least ``min_correlation`` and ``min_peak_ratio`` times the best correlation outside its
     lobe; when it is not, the result is the prior with ``confident=False`` (``on_low_confidence="prior"``) or
     :class:`AlignmentError` (``"raise"``). Raises :class:`AlignmentError` as well when the recordings do not
-    overlap at any offset in the window.
+    overlap at any offset in the window. ``acceleration_fallback`` tries the acceleration channel where the
+    others are not confident (module docstring).
     """
     # What every outcome records about the search, whichever offset it settles on.
     searched = {"prior_offset_s": prior_offset_s, "mocap_start_unix_s": start_unix_s, "window_s": window_s}
@@ -405,16 +475,37 @@ def align(
             note=f"manual offset {manual_offset_s:+.3f} s",
             **searched,
         )
-    mocap = mocap_motion(targets, start_unix_s)
-    found = cross_correlate(robot_motion(arrays), mocap, center_s=prior_offset_s, window_s=window_s)
-    finite = np.all(np.isfinite(mocap.values), axis=1)
-    motion = float(np.sqrt(np.sum(np.var(mocap.values[finite], axis=0)))) if finite.sum() > 1 else 0.0
-    clear = found.peak >= min_correlation and found.peak_ratio >= min_peak_ratio and motion >= MIN_MOTION_M_S
-    strong = found.peak >= STRONG_CORRELATION and found.peak_ratio >= STRONG_PEAK_RATIO
-    distinct = found.peak >= DISTINCT_CORRELATION and found.peak_ratio >= DISTINCT_PEAK_RATIO
-    good = clear or strong or distinct
+    robot, mocap = robot_motion(arrays), mocap_motion(targets, start_unix_s)
+    finite = np.all(np.isfinite(mocap.values[:, :ACCEL]), axis=1)
+    motion = float(np.sqrt(np.sum(np.var(mocap.values[finite, :ACCEL], axis=0)))) if finite.sum() > 1 else 0.0
+    window = {"center_s": prior_offset_s, "window_s": window_s}
+
+    def trusted(c: Correlation) -> bool:
+        clear = c.peak >= min_correlation and c.peak_ratio >= min_peak_ratio and motion >= MIN_MOTION_M_S
+        strong = c.peak >= STRONG_CORRELATION and c.peak_ratio >= STRONG_PEAK_RATIO
+        distinct = c.peak >= DISTINCT_CORRELATION and c.peak_ratio >= DISTINCT_PEAK_RATIO
+        return clear or strong or distinct
+
+    # The motion and shape channels first: where they are clear, the payload's lagging acceleration must not
+    # pull the offset. Then with the acceleration added; then the two independent answers confirming each other.
+    found = cross_correlate(_channels(robot, slice(0, ACCEL)), _channels(mocap, slice(0, ACCEL)), **window)
+    good, how = trusted(found), "yaw-rate/speed/shape"
+    if not good and acceleration_fallback:
+        pooled = cross_correlate(robot, mocap, **window)
+        if trusted(pooled):
+            found, good, how = pooled, True, "yaw-rate/speed/shape/acceleration"
+        else:
+            accel = _try_correlate(_channels(robot, slice(ACCEL, None)), _channels(mocap, slice(ACCEL, None)), window)
+            if (
+                accel is not None
+                and min(found.peak, accel.peak) >= min_correlation
+                and abs(found.offset_s - accel.offset_s) <= AGREE_S
+                and abs(pooled.offset_s - found.offset_s) <= AGREE_S
+            ):
+                found, good = pooled, True
+                how = f"yaw-rate/speed/shape and acceleration agreeing ({accel.offset_s:+.4f} s alone)"
     summary = (
-        f"yaw-rate/speed cross-correlation peak {found.peak:.3f} at {found.offset_s:+.4f} s, "
+        f"{how} cross-correlation peak {found.peak:.3f} at {found.offset_s:+.4f} s, "
         f"{found.peak_ratio:.2f}× the best outside its lobe, over {found.overlap_s:.1f} s, "
         f"motion {motion:.4f} m/s"
     )

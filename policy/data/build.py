@@ -50,7 +50,7 @@ from policy.inputs import sensor_inputs
 FloatArray = npt.NDArray[np.float64]
 PathArg = str | os.PathLike[str]
 
-CACHE_VERSION: Final = 1
+CACHE_VERSION: Final = 2
 """Bump when anything changes what a build produces, so that old caches are rebuilt."""
 CACHE_DIR: Final = ".policy-cache"
 RATE_TOLERANCE: Final = 0.1
@@ -72,6 +72,10 @@ class BuildOptions:
     prior_offset_s: float = 0.0
     mocap_utc_offset_s: float | None = None
     on_low_confidence: Literal["prior", "raise"] = "prior"
+    acceleration_fallback: bool = False
+    """Try the acceleration channel where the motion and shape channels are not confident
+    (:func:`policy.data.align.align`). Off by default: it places the morphs and the rolling spheres, and the
+    estimator trained with them measured worse (README, "The estimator")."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -168,6 +172,7 @@ def build_run(
         prior_offset_s=opts.prior_offset_s,
         window_s=opts.window_s,
         on_low_confidence=opts.on_low_confidence,
+        acceleration_fallback=opts.acceleration_fallback,
     )
     inputs = sensor_inputs(arrays)
     targets = resample_targets(frame, alignment.take_time_s(t))
