@@ -105,33 +105,31 @@ def fall_row(run: RunData) -> int | None:
 
 
 def trainable(runs: Sequence[RunData]) -> tuple[list[RunData], list[RunData]]:
-    """The runs fit to train on, and the moving runs left out because their log and take could not be aligned.
+    """The runs fit to train on, and the runs left out: moving ones whose log and take could not be aligned, and
+    those in which the robot fell over.
 
     A moving run whose alignment fell back to the clock prior has targets that may lie seconds away from its
     inputs (the clocks disagree by up to several seconds): a morph's shape, a knock's motion labelled on the wrong
     rows teaches the network that the sensors do not tell the state. A static run keeps its prior: its targets
     barely change over the offset. A run skipped here is trained on once a manual offset aligns it.
 
-    A run in which the robot fell over (:func:`fall_row`) is kept up to the fall: what follows is a robot on its
-    side, whose targets (gravity through the ring, angular rates of 10 rad/s while it tumbles) are tens of
-    standard deviations out and would decide the loss. A lab ends the session there; a DAgger rollout, driven by
-    an estimator that is still learning, sometimes tips the robot (one of make train's twelve did).
+    A run in which the robot fell over (:func:`fall_row`) is left out whole, as a lab discards that session: from
+    the fall on its targets are a robot on its side (gravity through the ring, 10 rad/s while it tumbles), tens of
+    standard deviations out, and before it the robot was already on its way over. A DAgger rollout, driven by an
+    estimator that is still learning, sometimes tips the robot (one of make train's twelve does). The reason is in
+    the run's ``meta["left_out"]``.
     """
     kept: list[RunData] = []
     skipped: list[RunData] = []
     for run in runs:
-        unaligned = not run.alignment.get("confident", True) and run.meta.get("kind") != "static"
-        if unaligned:
-            skipped.append(run)
-            continue
-        fall = fall_row(run)
-        if fall is not None:
-            valid = run.target_valid.copy()
-            valid[fall:] = False
-            meta = {**run.meta, "cut_at_fall_row": fall}
-            kept.append(dataclasses.replace(run, target_valid=valid, meta=meta))
+        if not run.alignment.get("confident", True) and run.meta.get("kind") != "static":
+            reason = f"moving, not aligned ({run.alignment.get('note')})"
+        elif (fall := fall_row(run)) is not None:
+            reason = f"the robot fell over at row {fall} (t = {run.times_s[fall] - run.times_s[0]:.1f} s)"
         else:
             kept.append(run)
+            continue
+        skipped.append(dataclasses.replace(run, meta={**run.meta, "left_out": reason}))
     return kept, skipped
 
 

@@ -80,21 +80,19 @@ def test_a_moving_run_that_could_not_be_aligned_is_left_out_of_training_and_a_st
     runs = [run("moving_ok", "dynamic", True), run("moving_lost", "dynamic", False), run("still", "static", False)]
     kept, skipped = trainable(runs)
     assert [r.name for r in kept] == ["moving_ok", "still"]
-    assert [r.name for r in skipped] == ["moving_lost"]
+    assert [r.name for r in skipped] == ["moving_lost"] and "not aligned" in skipped[0].meta["left_out"]
 
 
-def test_a_run_in_which_the_robot_fell_over_is_trained_on_up_to_the_fall() -> None:
+def test_a_run_in_which_the_robot_fell_over_is_left_out_and_a_brief_tumble_kept() -> None:
     upright, fallen, brief = _run("upright", "a", 1, n=200), _run("fallen", "a", 2, n=200), _run("brief", "a", 3, n=200)
     for r in (upright, fallen, brief):
         r.targets[:, contract.GRAVITY_SLICE] = (0.0, 0.0, -1.0)
     fallen.targets[120:, contract.GRAVITY_SLICE] = (0.0, 1.0, 0.0)  # on its side from row 120 on
     brief.targets[50:60, contract.GRAVITY_SLICE] = (0.0, 0.0, 1.0)  # 0.5 s upside down (a tumble), then upright
     kept, skipped = trainable([upright, fallen, brief])
-    assert not skipped and [r.name for r in kept] == ["upright", "fallen", "brief"]
-    assert np.array_equal(kept[0].mask, upright.mask) and np.array_equal(kept[2].mask, brief.mask)
-    assert kept[1].meta["cut_at_fall_row"] == 120
-    assert kept[1].mask[:120].sum() == fallen.mask[:120].sum() and not kept[1].mask[120:].any()
-    assert fallen.mask[120:].all(), "the run given is not changed"
+    assert [r.name for r in kept] == ["upright", "brief"]
+    assert [r.name for r in skipped] == ["fallen"] and "fell over at row 120" in skipped[0].meta["left_out"]
+    assert "left_out" not in fallen.meta, "the run given is not changed"
 
 
 def test_short_training_learns_and_exports_an_artefact_that_steps_like_the_model(tmp_path: Path) -> None:

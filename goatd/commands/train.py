@@ -54,21 +54,14 @@ def run(args: argparse.Namespace) -> int:
     datasets = args.data or ["data/sim"]
     manifests = [read_manifest(path) for path in datasets]
     options = BuildOptions(acceleration_fallback=args.align_acceleration)
-    runs, unaligned = trainable([run for path in datasets for run in build_split(path, "train", options=options)])
+    runs, left_out = trainable([run for path in datasets for run in build_split(path, "train", options=options)])
     print(
         f"goatd train: {len(runs)} training runs from {len(datasets)} dataset(s) read in "
         f"{time.monotonic() - started:.0f} s",
         file=sys.stderr,
     )
-    for run in unaligned:
-        print(f"goatd train: left out {run.name}: moving, not aligned ({run.alignment.get('note')})", file=sys.stderr)
-    for run in runs:
-        if "cut_at_fall_row" in run.meta:
-            print(
-                f"goatd train: {run.name}: the robot fell over at row {run.meta['cut_at_fall_row']}; "
-                "trained on up to there",
-                file=sys.stderr,
-            )
+    for run in left_out:
+        print(f"goatd train: left out {run.name}: {run.meta['left_out']}", file=sys.stderr)
     if not runs:
         print("goatd train: no training run is aligned; give manual offsets or record more motion", file=sys.stderr)
         return 1
@@ -86,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
         "created_unix_s": time.time(),
         "training": {
             **summary(result),
-            "left_out_unaligned": [run.name for run in unaligned],
-            "cut_at_fall": {run.name: run.meta["cut_at_fall_row"] for run in runs if "cut_at_fall_row" in run.meta},
+            "left_out": {run.name: run.meta["left_out"] for run in left_out},
         },
         "metrics": {"validation_frame_point_rmse_mm": result.validation_frame_point_rmse_mm},
     }
