@@ -320,6 +320,7 @@ def cross_correlate(
     step_s: float = GRID_STEP_S,
     min_overlap_fraction: float = MIN_OVERLAP_FRACTION,
     smooth_s: float = SMOOTH_S,
+    smooth_per_channel: bool = False,
 ) -> Correlation:
     """The lag τ in ``center_s ± window_s`` that best matches a(t) with b(t + τ), pooled Pearson over channels.
 
@@ -342,7 +343,14 @@ def cross_correlate(
     va, vb = _on_grid(a, grid_a), _on_grid(b, grid_b)
     if smooth_s > 0.0:
         alpha = ema_alpha(step_s, smooth_s)
-        va, vb = _per_channel(va, alpha), _per_channel(vb, alpha)
+        if smooth_per_channel:
+            va, vb = _per_channel(va, alpha), _per_channel(vb, alpha)
+        else:
+            # One NaN channel blanks the sample's others too (a tipped frame's yaw and speed take its width with
+            # them), against the mask's intent. Kept as the default because the shipped estimator's training set
+            # was aligned so: fixing it moves offsets by under a millisecond, and that alone changed round 0 and
+            # with it the whole DAgger round (README, "Placing the morphs and the rolling spheres").
+            va, vb = ema(va, alpha), ema(vb, alpha)
     # Masks per channel: a tipped frame drops its motion channels while its width still counts.
     ma = np.isfinite(va).astype(np.float64)
     mb = np.isfinite(vb).astype(np.float64)
@@ -427,9 +435,9 @@ def _channels(signals: MotionSignals, which: slice) -> MotionSignals:
     return MotionSignals(signals.times_s, signals.values[:, which])
 
 
-def _try_correlate(a: MotionSignals, b: MotionSignals, window: dict[str, float]) -> Correlation | None:
+def _try_correlate(a: MotionSignals, b: MotionSignals, center_s: float, window_s: float) -> Correlation | None:
     try:
-        return cross_correlate(a, b, **window)
+        return cross_correlate(a, b, center_s=center_s, window_s=window_s, smooth_per_channel=True)
     except AlignmentError:
         return None
 
@@ -478,7 +486,6 @@ def align(
     robot, mocap = robot_motion(arrays), mocap_motion(targets, start_unix_s)
     finite = np.all(np.isfinite(mocap.values[:, :ACCEL]), axis=1)
     motion = float(np.sqrt(np.sum(np.var(mocap.values[finite, :ACCEL], axis=0)))) if finite.sum() > 1 else 0.0
-    window = {"center_s": prior_offset_s, "window_s": window_s}
 
     def trusted(c: Correlation) -> bool:
         clear = c.peak >= min_correlation and c.peak_ratio >= min_peak_ratio and motion >= MIN_MOTION_M_S
@@ -488,14 +495,18 @@ def align(
 
     # The motion and shape channels first: where they are clear, the payload's lagging acceleration must not
     # pull the offset. Then with the acceleration added; then the two independent answers confirming each other.
-    found = cross_correlate(_channels(robot, slice(0, ACCEL)), _channels(mocap, slice(0, ACCEL)), **window)
+    found = cross_correlate(
+        _channels(robot, slice(0, ACCEL)), _channels(mocap, slice(0, ACCEL)), center_s=prior_offset_s, window_s=window_s
+    )
     good, how = trusted(found), "yaw-rate/speed/shape"
     if not good and acceleration_fallback:
-        pooled = cross_correlate(robot, mocap, **window)
+        pooled = cross_correlate(robot, mocap, center_s=prior_offset_s, window_s=window_s, smooth_per_channel=True)
         if trusted(pooled):
             found, good, how = pooled, True, "yaw-rate/speed/shape/acceleration"
         else:
-            accel = _try_correlate(_channels(robot, slice(ACCEL, None)), _channels(mocap, slice(ACCEL, None)), window)
+            accel = _try_correlate(
+                _channels(robot, slice(ACCEL, None)), _channels(mocap, slice(ACCEL, None)), prior_offset_s, window_s
+            )
             if (
                 accel is not None
                 and min(found.peak, accel.peak) >= min_correlation
