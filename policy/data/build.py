@@ -50,7 +50,7 @@ from policy.inputs import sensor_inputs
 FloatArray = npt.NDArray[np.float64]
 PathArg = str | os.PathLike[str]
 
-CACHE_VERSION: Final = 2
+CACHE_VERSION: Final = 3
 """Bump when anything changes what a build produces, so that old caches are rebuilt."""
 CACHE_DIR: Final = ".policy-cache"
 RATE_TOLERANCE: Final = 0.1
