@@ -528,8 +528,11 @@ def test_a_silent_imu_is_flagged_stale_then_stops_the_wheels_until_it_streams_ag
         )
         assert stopped["cmd"]["lin"] == 0.2  # the command still stands: it is the IMU that stopped the wheels
         rig.wait_for("state", _driving, REACT_TIMEOUT_S)
-        diag = rig.wait_for("diag", lambda d: d["faults"].get("imu.stop", 0) > 0, REACT_TIMEOUT_S)
-        assert diag["imu"]["rate_hz"] > 50.0
+        # The latest diag may predate the resume (it comes once a second, the rate is over the last second):
+        # wait for the one that counts the stop and sees the stream back.
+        rig.wait_for(
+            "diag", lambda d: d["faults"].get("imu.stop", 0) > 0 and d["imu"]["rate_hz"] > 50.0, REACT_TIMEOUT_S
+        )
 
 
 @e2e
