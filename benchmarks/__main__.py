@@ -12,6 +12,7 @@ SUITES = (
     "benchmarks.mti",
     "benchmarks.sim",
     "benchmarks.policy",
+    "benchmarks.tick",
     "benchmarks.daemon",
     "benchmarks.bridge",
     "benchmarks.fuzz",

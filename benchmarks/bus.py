@@ -1,4 +1,5 @@
-"""One control-tick bus cycle (read all 6 motors + Sync Write of 4 wheel goals) through DynamixelBus at 1 Mbit/s.
+"""One control-tick bus cycle (read all 6 motors + Sync Write of 4 wheel goals) through DynamixelBus, at 1 Mbit/s (the
+default) and 4 Mbit/s (the fastest rate dynamixel-sdk accepts; XM430 and U2D2 both support it).
 
 The emulator (`goatd fake motors`) runs in a subprocess, so the CPU time measured is the driver's alone (SDK,
 pyserial, our code). The stock dynamixel-sdk PortHandler and goatd's LowLatencyPortHandler are measured side by
@@ -25,7 +26,8 @@ from drivers.dynamixel.settings import MotorsSettings
 from drivers.fake.process import fake_in_subprocess
 from drivers.wire import wire_time_s
 
-BAUDRATE = 1_000_000
+BAUDRATES = (1_000_000, 4_000_000)
+BAUDRATE = BAUDRATES[0]
 CYCLES = 500
 WARMUP_CYCLES = 20
 MOTORS = 6
@@ -65,6 +67,10 @@ def _cycle(bus: DynamixelBus, samples: _Samples) -> None:
 
 
 def run(cycles: int = CYCLES) -> list[dict[str, object]]:
+    return [row for baudrate in BAUDRATES for row in _at(baudrate, cycles)]
+
+
+def _at(baudrate: int, cycles: int) -> list[dict[str, object]]:
     handlers: list[tuple[str, Callable[[str], Any] | None]] = [
         ("dynamixel-sdk PortHandler (stock)", PortHandler),
         ("goatd LowLatencyPortHandler", None),
@@ -73,9 +79,9 @@ def run(cycles: int = CYCLES) -> list[dict[str, object]]:
         # One emulator process per handler, so the two buses never share a port or a reply queue.
         buses = []
         for _name, factory in handlers:
-            fake = stack.enter_context(fake_in_subprocess("motors", "--baud", str(BAUDRATE)))
+            fake = stack.enter_context(fake_in_subprocess("motors", "--baud", str(baudrate)))
             settings = dataclasses.replace(
-                MotorsSettings(), port=fake.path, baudrate=BAUDRATE, read_budget_s=READ_BUDGET_S, bus_watchdog_s=2.54
+                MotorsSettings(), port=fake.path, baudrate=baudrate, read_budget_s=READ_BUDGET_S, bus_watchdog_s=2.54
             )  # the longest watchdog: one bus waits idle while the other is brought up
             buses.append(stack.enter_context(DynamixelBus(settings, port_handler_factory=factory)))
         samples = [_Samples() for _ in handlers]
@@ -88,20 +94,23 @@ def run(cycles: int = CYCLES) -> list[dict[str, object]]:
                 for _ in range(BLOCK_CYCLES):
                     _cycle(bus, sample)
         retries = [bus.counters.retries for bus in buses]
-    floor_ms = _ms(wire_floor_s())
+    floor_ms = _ms(wire_floor_s(baudrate))
     rows: list[dict[str, object]] = []
     for (name, _factory), sample, retry_count in zip(handlers, samples, retries, strict=True):
+        wall_ms = _ms(_quantile(sample.walls_s, 0.5))
         rows.append(
             {
+                "bit/s": f"{baudrate / 1e6:g} M",
                 "port handler": name,
                 "cycles": len(sample.walls_s),
-                "wall median ms": _ms(_quantile(sample.walls_s, 0.5)),
+                "wire floor ms": floor_ms,
+                "wall median ms": wall_ms,
+                "wall median / floor": f"{wall_ms / floor_ms:.2f}×",
                 "wall p99 ms": _ms(_quantile(sample.walls_s, 0.99)),
                 "CPU median ms": _ms(_quantile(sample.cpus_s, 0.5)),
                 "CPU p99 ms": _ms(_quantile(sample.cpus_s, 0.99)),
                 "CPU / wall": sum(sample.cpus_s) / sum(sample.walls_s),
                 "retries": retry_count,
-                "wire floor ms": floor_ms,
             }
         )
     stock_cpu_s, ours_cpu_s = (_quantile(sample.cpus_s, 0.5) for sample in samples)
@@ -124,6 +133,6 @@ if __name__ == "__main__":
 
     print((__doc__ or "").strip() + "\n")
     print(
-        f"Emulators: `goatd fake motors` subprocesses at {BAUDRATE} bit/s; {CYCLES} cycles per handler, interleaved.\n"
+        f"Emulators: `goatd fake motors` subprocesses at {BAUDRATES} bit/s; {CYCLES} cycles per handler, interleaved.\n"
     )
     print(table(run()))

@@ -1,14 +1,18 @@
 """The daemon's tick, per stage: ``goatd run`` in its own process against ``goatd sim`` in another, as on the robot.
 
-For each control rate (20 Hz, the default, and 100 Hz) and each scheduling (normal, and SCHED_FIFO where this
-machine grants it), one daemon drives the simulated robot (yaw ±0.5 rad/s, then 0.1 m/s, in turns) for
-``MEASURE_S`` after a warm-up. Every ``state`` message carries the previous tick's stage times
-(``timing``: bus read, estimator step, control, publishing, the whole tick, and the tick's lateness against its
-absolute deadline); the figures below are their median and p99 over the measured window, from the messages this
-process received over loopback Zenoh. CPU is the daemon process's user + system time over the window, as a share
-of one core. Side by side, in the same window, an empty asyncio absolute-deadline loop at the same rate runs in
-a third process: its lateness is this machine's own scheduling noise, and the ratio says how much of the
-daemon's lateness is the daemon's.
+For each setup (20 Hz, the default; 100 Hz; 200 Hz on the default 1 Mbit/s bus and on a 4 Mbit/s one) and each
+scheduling (normal, and SCHED_FIFO where this machine grants it), one daemon drives the simulated robot (yaw
+±0.5 rad/s, then 0.1 m/s, in turns) for ``MEASURE_S`` after a warm-up; the simulator's motor emulator paces its
+bytes at the same baud rate. Every ``state`` message carries the previous tick's stage times (``timing``: bus
+read, estimator step, control, publishing, the whole tick, and the tick's lateness against its absolute
+deadline); the figures below are their median and p99 over the measured window, from the messages this process
+received over loopback Zenoh. Overruns are the daemon's own count (``diag``'s ``loop.overruns``) over the window.
+CPU is the daemon process's user + system time over the window, as a share of one core. Side by side, in the
+same window, an empty asyncio absolute-deadline loop at the same rate runs in a third process: its lateness is
+this machine's own scheduling noise, and the ratio says how much of the daemon's lateness is the daemon's.
+
+``python -m benchmarks.daemon --hold SECONDS --rate HZ --baud BIT_S`` measures one setup for as long as asked (the
+README's 10-minute hold at 200 Hz).
 """
 
 from __future__ import annotations
@@ -25,10 +29,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from bench.sim.rig import Operator, Simulator, daemon, simulator
+from goatd.daemon.clock import SystemClock
+from goatd.zenoh_session import key
 
-RATES_HZ = (20.0, 100.0)
+SETUPS = ((20.0, 1_000_000), (100.0, 1_000_000), (200.0, 1_000_000), (200.0, 4_000_000))
+"""(control rate Hz, motor bus bit/s)."""
 PRIORITIES = (0, 20)
 WARM_UP_S = 3.0
 MEASURE_S = 20.0
@@ -42,22 +50,27 @@ def cpu_s(pid: int) -> float:
 
 
 def _empty_loop(rate_hz: float, seconds: float) -> dict[str, float]:
-    """Lateness of an asyncio loop that does nothing but wait for absolute deadlines, as the daemon's does."""
+    """Lateness of an asyncio loop that does nothing but wait for absolute deadlines, with the daemon's own wait
+    (goatd.daemon.clock.SystemClock); ``overruns``: deadlines it woke for after the next one had passed."""
+    clock = SystemClock()
 
     async def body() -> list[float]:
-        loop = asyncio.get_running_loop()
+        never = asyncio.get_running_loop().create_future()
         period = 1.0 / rate_hz
-        t0 = loop.time()
+        t0 = clock.monotonic()
         late = []
         for k in range(round(seconds * rate_hz)):
-            delay = t0 + k * period - loop.time()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            late.append(loop.time() - (t0 + k * period))
+            await clock.sleep_until(t0 + k * period, never)
+            late.append(clock.monotonic() - (t0 + k * period))
         return late
 
     late = np.asarray(asyncio.run(body()))
-    return {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99))}
+    return {
+        "p50": float(np.percentile(late, 50)),
+        "p99": float(np.percentile(late, 99)),
+        "max": float(late.max()),
+        "overruns": int((late > 1.0 / rate_hz).sum()),
+    }
 
 
 COMMANDS = ((0.0, 0.5), (0.0, -0.5), (0.1, 0.0))
@@ -69,31 +82,54 @@ def drive(elapsed_s: float) -> tuple[float, float]:
     return COMMANDS[int(elapsed_s / COMMAND_S) % len(COMMANDS)]
 
 
-def _one(tmp: Path, sim: Simulator, rate_hz: float, priority: int) -> dict[str, object]:
-    config = f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}}}\n"
-    with daemon(tmp, sim, config, topics=("state", "diag")) as run, Operator(run.session, sim.robot, script=drive):
+def read_budget_s(rate_hz: float) -> float:
+    """motors.read_budget_s for a rate: the default 30 ms at 20 Hz, most of the period above (8 ms at 100 Hz)."""
+    return min(0.03, 0.8 / rate_hz)
+
+
+def _one(
+    tmp: Path, sim: Simulator, rate_hz: float, *, baudrate: int, priority: int, seconds: float
+) -> dict[str, object]:
+    config = (
+        f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}}}\n"
+        f"motors: {{baudrate: {baudrate}, read_budget_s: {read_budget_s(rate_hz)}}}\n"
+    )
+    timings: list[dict[str, float]] = []
+    measuring = False
+
+    def on_state(sample: zenoh.Sample) -> None:
+        # Only the timing is kept (list.append is atomic): a 10-minute hold at 200 Hz is 120 000 states.
+        if measuring:
+            timing = json.loads(sample.payload.to_bytes()).get("timing")
+            if timing:
+                timings.append(timing)
+
+    with (
+        daemon(tmp, sim, config, topics=("state", "diag"), keep=1000) as run,
+        Operator(run.session, sim.robot, script=drive),
+    ):
+        subscriber = run.session.declare_subscriber(key(sim.robot, "state"), on_state)
         time.sleep(WARM_UP_S)
-        first_seq = run.messages.all("state")[-1]["seq"]
+        diag0 = run.messages.all("diag")[-1]
+        measuring = True
         cpu0, wall0 = cpu_s(run.process.pid), time.monotonic()
         empty = subprocess.run(
-            [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(MEASURE_S)],
+            [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(seconds)],
             capture_output=True,
             text=True,
-            timeout=MEASURE_S + 30.0,
+            timeout=seconds + 30.0,
             check=True,
         )
         cpu1, wall1 = cpu_s(run.process.pid), time.monotonic()
-        window = [s for s in run.messages.all("state") if s["seq"] > first_seq + 1]
-        diags = run.messages.all("diag")
-    diag = diags[-1] if diags else {}
-    timings = [s["timing"] for s in window if s.get("timing")]
-    ticks = window[-1]["seq"] - window[0]["seq"] + 1 if window else 0
+        measuring = False
+        # The diag after the window: the daemon's own overrun count, every tick included.
+        diag1 = run.messages.wait_for("diag", lambda d: d["t"] > diag0["t"] + seconds, timeout_s=5.0)
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
     baseline = json.loads(empty.stdout)
     row: dict[str, object] = {
-        "rate Hz": rate_hz,
-        "scheduling": diag.get("scheduling", "?").split(" (")[0],
-        "ticks": ticks,
-        "states received": len(window),
+        "setup": f"{rate_hz:g} Hz, {baudrate / 1e6:g} Mbit/s, {diag1.get('scheduling', '?').split(' (')[0]}",
+        "ticks": diag1["loop"]["ticks"] - diag0["loop"]["ticks"],
+        "states received": len(timings),
     }
     p99_ms: dict[str, float] = {}
     for stage in STAGES:
@@ -103,33 +139,45 @@ def _one(tmp: Path, sim: Simulator, rate_hz: float, priority: int) -> dict[str, 
     row["empty loop lateness p50 / p99 ms"] = f"{baseline['p50'] * 1e3:.2f} / {baseline['p99'] * 1e3:.2f}"
     row["lateness p99 / empty loop's"] = p99_ms["lateness"] / (baseline["p99"] * 1e3)
     row["tick p99 / period"] = p99_ms["tick"] / (1e3 / rate_hz)
-    row["overruns"] = sum(1 for t in timings if t["tick"] + t["lateness"] > 1.0 / rate_hz)
+    row["overruns"] = diag1["loop"]["overruns"] - diag0["loop"]["overruns"]
+    row["empty loop: overruns, max lateness ms"] = f"{baseline['overruns']}, {baseline['max'] * 1e3:.1f}"
     row["CPU % of a core"] = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
     return row
 
 
-def run() -> list[dict[str, object]]:
+def measure(
+    setups: tuple[tuple[float, int], ...], priorities: tuple[int, ...], seconds: float
+) -> list[dict[str, object]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        with simulator(tmp, "bench") as sim:
-            for rate_hz in RATES_HZ:
-                for priority in PRIORITIES:
-                    rows.append(_one(tmp, sim, rate_hz, priority))
+        for baudrate in sorted({baud for _, baud in setups}):
+            with simulator(tmp, "bench", config_yaml=f"motors: {{baudrate: {baudrate}}}\n") as sim:
+                for rate_hz, baud in setups:
+                    if baud == baudrate:
+                        for priority in priorities:
+                            rows.append(_one(tmp, sim, rate_hz, baudrate=baudrate, priority=priority, seconds=seconds))
     # One row per figure reads better than a table 20 columns wide.
-    return [
-        {"figure": key, **{f"{r['rate Hz']:g} Hz, {r['scheduling']}": r[key] for r in rows}}
-        for key in rows[0]
-        if key not in ("rate Hz", "scheduling")
-    ]
+    return [{"figure": key, **{str(r["setup"]): r[key] for r in rows}} for key in rows[0] if key != "setup"]
+
+
+def run() -> list[dict[str, object]]:
+    return measure(SETUPS, PRIORITIES, MEASURE_S)
 
 
 def main(argv: list[str], table: Callable[[list[dict[str, object]]], str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.daemon")
     parser.add_argument("--empty-loop", nargs=2, type=float, metavar=("RATE_HZ", "SECONDS"))
+    parser.add_argument(
+        "--hold", type=float, metavar="SECONDS", help="one setup measured this long (normal scheduling)"
+    )
+    parser.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="--hold's control rate (200)")
+    parser.add_argument("--baud", type=int, default=4_000_000, metavar="BIT_S", help="--hold's bus rate (4000000)")
     args = parser.parse_args(argv)
     if args.empty_loop:  # the side-by-side baseline, in its own process
         print(json.dumps(_empty_loop(*args.empty_loop)))
+    elif args.hold:
+        print(table(measure(((args.rate, args.baud),), (0,), args.hold)))
     else:
         print(table(run()))
     return 0

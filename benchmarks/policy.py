@@ -1,7 +1,9 @@
 """Per-step latency of the state estimator, one thread: the loaded artefact next to the eager model and the numpy
-floor (policy/numpy_net.py), interleaved in blocks so machine load falls on all three alike. Target: artefact
-median at most 1.5× numpy. An untrained network of the shipped architecture (fixed seed): the latency does not
-depend on the weights. Each step includes the input check and the numpy ↔ tensor conversions the daemon pays.
+floor (policy/numpy_net.py), interleaved in blocks so machine load falls on all alike. Target: artefact median
+at most 1.5× numpy. The artefact twice: as ``load`` runs it (Static Runtime where torch has it) and under the
+graph interpreter, the two runtimes of policy/export.py. An untrained network of the shipped architecture (fixed
+seed): the latency does not depend on the weights. Each step includes the input check and the numpy ↔ tensor
+conversions the daemon pays. benchmarks/tick.py measures the same step inside the daemon's tick.
 On a shared machine the p99 is the scheduler's: a step preempted by another process waits out its time slice
 (~4 ms), and the longer a step, the more of them are hit.
 
@@ -90,9 +92,11 @@ def run() -> list[dict[str, object]]:
         path = Path(tmp) / "estimator.pt"
         export(net, path, {"benchmark": "untrained"})
         artefact = load(path, threads=1)
+        interpreted = load(path, threads=1, runtime="interpreter")
     numpy_net = NumpyNet.from_model(net)
     steps: dict[str, Step] = {
-        "artefact (TorchScript, loaded)": artefact.step,
+        f"artefact (TorchScript, loaded: {artefact.runtime})": artefact.step,
+        "artefact, graph interpreter": interpreted.step,
         "eager BeliefEncoder.forward_step": _eager_step(net),
         "numpy float32 (the floor)": numpy_net.step,
     }

@@ -7,11 +7,11 @@ robot:                         # who this robot is
 
 motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 motors)
   port: /dev/dynamixel         # serial device; systemd/99-goat-serial.rules makes this symlink for the U2D2
-  baudrate: 1000000            # bit/s; every motor must already be set to it (SDK accepts 9600 ... 4000000)
+  baudrate: 1000000            # bit/s; every motor must already be set to it (SDK accepts 9600 ... 4000000; 4000000 for 200 Hz)
   latency_timer_s: 0.001       # s; USB-serial latency timer (udev sets the FTDI's to 1 ms); sizes reply timeouts
   reply_margin_s: 0.004        # s; slack on each reply timeout for host scheduling jitter (0-0.05; SDK stock: 2 ms + 32 ms)
   retries: 2                   # extra attempts of a failed read within one control tick, as read_budget_s allows
-  read_budget_s: 0.03          # s; most a failing read may take (retries, fallback, diagnosis): one retry at 20 Hz; ~0.008 at 100 Hz
+  read_budget_s: 0.03          # s; most a failing read may take (retries, fallback, diagnosis): one retry at 20 Hz; ~0.008 at 100 Hz, ~0.004 at 200 Hz
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
   wheels:                      # four wheel motors, velocity mode
@@ -57,7 +57,7 @@ zenoh:                         # the Zenoh session: telemetry out, commands in (
   readers: []                  # Common Names allowed to read telemetry only; []: every peer with a certificate
 
 control:                       # the control loop: feedforward PID (paper eqs. 2-3), width W (eq. 5), mixing (eq. 4), limits
-  rate_hz: 20.0                # Hz; loop rate on absolute deadlines (the paper's 20 Hz; 1-200, 100 must hold)
+  rate_hz: 20.0                # Hz; loop rate on absolute deadlines (the paper's 20 Hz; 1-200; 100 and 200 hold)
   pid_enabled: true            # false: feed-forward only (wheels get the command as is), the paper's "without PID"
   pid_reference_rate_hz: 20.0  # Hz; ki, kd and wind_down are per step at this rate; other rates rescale by dt
   wind_down: 0.95              # alpha of eq. 3: past errors decay by alpha per step (0.95: ~1 s); 1 = plain sum

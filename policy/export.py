@@ -14,6 +14,14 @@ so any other deprecation still shows; ``tests/test_policy_export.py`` notices wh
 
 Threads: :func:`load` sets torch's intra-op thread count (process-wide, default 1). For a single 21-vector step,
 waking a thread pool costs more than the arithmetic; goatd does no other torch work in the daemon's process.
+
+Runtime: the frozen graph is stepped by TorchScript's Static Runtime where this torch has it, else by the graph
+interpreter (``load(runtime=...)`` chooses; ``LoadedEstimator.runtime`` says which runs). A 32-unit step is
+about 20 operations and their arithmetic is nothing: the interpreter's dispatch per operation (autograd and
+view-tracking keys, a fresh output tensor each) is the cost, about 2 µs each on a 2-core EPYC VM, 1.8× the numpy
+twin; Static Runtime calls each operation's out-variant kernel directly into buffers it plans once and reuses,
+and steps the same graph at the numpy twin's speed (``make bench``: benchmarks/policy.py). Both run the same
+frozen graph; :func:`load` steps them side by side on a check vector and refuses the faster one if they differ.
 """
 
 from __future__ import annotations
@@ -46,7 +54,15 @@ WARMUP_STEPS: Final = 3
 """The first traced calls are slow (profiling, then optimising the graph: ~30 ms, ~3 ms, ~0.1 ms)."""
 EXPORT_CHECK_STEPS: Final = 20
 EXPORT_TOLERANCE: Final = 1e-5
+RUNTIMES: Final = ("auto", "static", "interpreter")
+"""``load``'s choices: Static Runtime where available (auto), Static Runtime or an error (static), the graph
+interpreter (interpreter: the reference, and what a torch without Static Runtime gets from auto)."""
 
+
+Vector = npt.NDArray[np.float32]
+"""Module-level: a subscripted alias built inside ``step`` would cost more than the step's arithmetic (~4 µs)."""
+StepFunction = Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]
+"""The frozen graph's ``(x[21], h[H]) -> (y[45], h'[H])``, whichever runtime steps it."""
 
 # torch.jit.trace and torch.jit.load carry no annotations; typed once here for mypy --strict.
 _jit_trace = cast(Callable[..., Any], torch.jit.trace)
@@ -168,44 +184,56 @@ class LoadedEstimator:
     """One robot's estimator from an artefact: ``step(x[21]) -> y[45]``, the hidden state held inside."""
 
     def __init__(
-        self, module: torch.jit.ScriptModule, frozen: torch.jit.ScriptModule, metadata: dict[str, object], path: str
+        self,
+        module: torch.jit.ScriptModule,
+        step: StepFunction,
+        runtime: str,
+        metadata: dict[str, object],
+        path: str,
     ) -> None:
         self.path = path
         self.metadata = metadata
         """The file's metadata (architecture, contract, the exporter's keys); do not modify."""
         self.config = EncoderConfig.from_dict(cast(Mapping[str, object], metadata["architecture"]))
+        self.runtime = runtime
+        """What steps the frozen graph: ``static`` (TorchScript's Static Runtime) or ``interpreter``."""
         self._module = module
-        # Steps run the frozen copy: parameters inlined, the model's weight-only arithmetic (stacked layers, folded
-        # normalisation) computed once. Calling forward directly skips nn.Module.__call__'s hook dispatch.
-        self._forward = frozen.forward
+        self._forward = step
         self._h = torch.zeros(self.config.hidden)
+        # One input tensor, written in place through its numpy view: no tensor made per step (the graph's
+        # outputs never alias it, so a caller's earlier y stays as it was).
+        self._x = torch.zeros(tables.N_INPUTS)
+        self._x_view: Vector = self._x.numpy()
 
     def reset(self) -> None:
         """Back to the initial (zero) hidden state: a new run, or after the robot was off for a while."""
         self._h = torch.zeros(self.config.hidden)
 
     @property
-    def hidden_state(self) -> npt.NDArray[np.float32]:
-        return cast(npt.NDArray[np.float32], self._h.numpy().copy())
+    def hidden_state(self) -> Vector:
+        return cast(Vector, self._h.numpy().copy())
 
-    def step(self, x: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    def step(self, x: npt.ArrayLike) -> Vector:
         """Raw SI inputs (21,) in :data:`goatd.base.tables.INPUTS` order → outputs (45,) in ``OUTPUTS`` order,
         float32. Raises :class:`policy.numpy_net.EstimatorInputError` (state unchanged) on a bad vector."""
-        y, self._h = self._forward(torch.from_numpy(input_vector(x)), self._h)
-        return cast(npt.NDArray[np.float32], y.numpy())
+        input_vector(x, self._x_view)
+        y, self._h = self._forward(self._x, self._h)
+        return cast(Vector, y.numpy())
 
-    def state_dict(self) -> dict[str, npt.NDArray[np.float32]]:
+    def state_dict(self) -> dict[str, Vector]:
         """The weights and normalisation buffers under :class:`BeliefEncoder`'s names (for :mod:`numpy_net`)."""
         return {
-            name.removeprefix("net."): cast(npt.NDArray[np.float32], value.detach().numpy().copy())
+            name.removeprefix("net."): cast(Vector, value.detach().numpy().copy())
             for name, value in self._module.state_dict().items()
         }
 
 
-def load(path: str | os.PathLike[str], *, threads: int | None = 1) -> LoadedEstimator:
+def load(path: str | os.PathLike[str], *, threads: int | None = 1, runtime: str = "auto") -> LoadedEstimator:
     """Open, validate and warm up an artefact. ``threads``: torch's intra-op thread count to set (process-wide;
-    None leaves it). Raises :class:`ArtefactError` (or :class:`ContractMismatchError`) for a file goatd must not
-    run."""
+    None leaves it); ``runtime``: one of :data:`RUNTIMES` (module docstring). Raises :class:`ArtefactError` (or
+    :class:`ContractMismatchError`) for a file goatd must not run."""
+    if runtime not in RUNTIMES:
+        raise ValueError(f"runtime must be one of {RUNTIMES}, not {runtime!r}")
     name = os.fspath(path)
     if not Path(name).is_file():
         raise ArtefactError(f"{name}: no estimator file there")
@@ -220,9 +248,43 @@ def load(path: str | os.PathLike[str], *, threads: int | None = 1) -> LoadedEsti
             frozen = torch.jit.freeze(module)
     except RuntimeError as e:
         raise ArtefactError(f"{name}: the step cannot be frozen: {str(e).splitlines()[0]}") from e
-    estimator = LoadedEstimator(module, frozen, metadata, name)
+    # Calling forward directly skips nn.Module.__call__'s hook dispatch.
+    step, chosen = cast(StepFunction, frozen.forward), "interpreter"
+    if runtime != "interpreter":
+        hidden = EncoderConfig.from_dict(cast(Mapping[str, object], metadata["architecture"])).hidden
+        static, why_not = _static_runtime(frozen, step, hidden)
+        if static is not None:
+            step, chosen = static, "static"
+        elif runtime == "static":
+            raise ArtefactError(f"{name}: Static Runtime cannot step it: {why_not}")
+    estimator = LoadedEstimator(module, step, chosen, metadata, name)
     _warm_up(estimator)
     return estimator
+
+
+def _static_runtime(
+    frozen: torch.jit.ScriptModule, reference: StepFunction, hidden: int
+) -> tuple[StepFunction | None, str]:
+    """The frozen graph under Static Runtime, or None and why not: this torch lacks it, it refuses the graph, or
+    it steps differently from the interpreter (its kernels are other code than the dispatcher's)."""
+    make = getattr(torch._C, "_jit_to_static_module", None)
+    if make is None:
+        return None, f"torch {torch.__version__} has no Static Runtime"
+    generator = torch.Generator().manual_seed(0)
+    h_static = h_reference = torch.zeros(hidden)
+    try:
+        static = cast(StepFunction, make(frozen._c))
+        with torch.no_grad():
+            for _ in range(EXPORT_CHECK_STEPS):
+                x = torch.randn(tables.N_INPUTS, generator=generator)
+                y_static, h_static = static(x, h_static)
+                y_reference, h_reference = reference(x, h_reference)
+                error = max(float((y_static - y_reference).abs().max()), float((h_static - h_reference).abs().max()))
+                if not error <= EXPORT_TOLERANCE:
+                    return None, f"its step differs from the interpreter's by {error:.3g}"
+    except RuntimeError as e:
+        return None, str(e).splitlines()[0]
+    return static, ""
 
 
 def update_metadata(path: str | os.PathLike[str], updates: Mapping[str, object]) -> dict[str, object]:

@@ -32,15 +32,23 @@ class EstimatorInputError(GoatdError, ValueError):
     A single NaN stepped into a recurrent network stays in its hidden state for good, so it is stopped here."""
 
 
-def input_vector(x: npt.ArrayLike) -> Vector:
-    """``x`` as a contiguous float32 vector of the 21 inputs, or :class:`EstimatorInputError`."""
-    v = np.ascontiguousarray(x, dtype=np.float32)
+def input_vector(x: npt.ArrayLike, out: Vector | None = None) -> Vector:
+    """``x`` as a contiguous float32 vector of the 21 inputs, or :class:`EstimatorInputError`; written into
+    ``out`` (float32, (21,)) where given, so that a stepper can keep one input buffer (``out`` may then hold part
+    of a refused vector)."""
+    v = np.asarray(x)
     if v.shape != (N_INPUTS,):
         raise EstimatorInputError(f"expected {N_INPUTS} inputs, got shape {v.shape}")
-    if not np.isfinite(v).all():
-        bad = [int(i) for i in np.flatnonzero(~np.isfinite(v))]
+    if out is None:
+        out = np.empty(N_INPUTS, dtype=np.float32)
+    try:
+        np.copyto(out, v, casting="same_kind")
+    except TypeError as e:
+        raise EstimatorInputError(f"inputs must be numbers, not {v.dtype}") from e
+    if not np.isfinite(out).all():
+        bad = [int(i) for i in np.flatnonzero(~np.isfinite(out))]
         raise EstimatorInputError(f"non-finite input(s) at {bad}")
-    return v
+    return out
 
 
 def _array(value: Any) -> Vector:

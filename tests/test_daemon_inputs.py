@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.interfaces import ImuSample, MotorSample, WheelState, WinchState
 from goatd.base.contract import N_INPUTS
 from goatd.base.formats.robot_log import RobotLogWriter, read_robot_log
 from goatd.base.formats.sensors import sensors_arrays, sensors_problem
-from goatd.daemon.inputs import inputs_from_record, sensors_record
+from goatd.daemon.inputs import InputVector, inputs_from_record, sensors_record
 from goatd.daemon.telemetry import dumps
 from policy.inputs import GRAVITY_M_S2, sensor_inputs
 
@@ -136,4 +138,59 @@ def test_a_failed_motor_read_has_no_wheel_inputs() -> None:
     )
     x = inputs_from_record(record)
     assert np.isnan(x[11:21]).all() and np.isfinite(x[0:11]).all()
-    assert '"age_s":null' in dumps(record)
+    assert b'"age_s":null' in dumps(record)
+
+
+_reading = st.one_of(
+    st.floats(-20.0, 20.0),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, -0.0, 1e-300, 1e300]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    quaternion=st.one_of(st.tuples(_reading, _reading, _reading, _reading), st.just((0.0, 0.0, 0.0, 0.0))),
+    accel=st.tuples(_reading, _reading, _reading),
+    rate=st.tuples(_reading, _reading, _reading),
+    wheels=st.lists(st.tuples(_reading, _reading), min_size=4, max_size=4),
+    tendons=st.tuples(_reading, _reading),
+    command=st.tuples(_reading, _reading),
+    with_imu=st.booleans(),
+)
+def test_the_ticks_input_vector_is_the_records_bit_for_bit(
+    *,
+    quaternion: tuple[float, float, float, float],
+    accel: tuple[float, float, float],
+    rate: tuple[float, float, float],
+    wheels: list[tuple[float, float]],
+    tendons: tuple[float, float],
+    command: tuple[float, float],
+    with_imu: bool,
+) -> None:
+    """The daemon steps InputVector's vector and publishes the record: the two are one reading, to the bit (NaN
+    where the pipeline has NaN, whatever the readings, non-finite and zero quaternions included)."""
+    imu = ImuSample(10.0, 7, 1.25, quaternion, accel, (0.0, 0.0, 0.0), rate, 0) if with_imu else None
+    motors = MotorSample(
+        t_s=10.0,
+        wheels=tuple(WheelState(velocity_m_s=v, current_a=a) for v, a in wheels),
+        winches=tuple(WinchState(length, 0.0, 0.0) for length in tendons),
+    )
+    record = sensors_record(
+        seq=1,
+        t_unix_s=1e9,
+        imu=imu,
+        imu_age_s=0.004,
+        motors=motors,
+        wheel_command_m_s=command,
+        winch_command_m=(1.0, 1.0),
+    )
+    with np.errstate(all="ignore"):
+        expected = inputs_from_record(record)
+        vector = InputVector().fill(imu=imu, motors=motors, wheel_command_m_s=command)
+    assert vector.shape == (N_INPUTS,) and vector.dtype == np.float64
+    same = (vector == expected) | (np.isnan(vector) & np.isnan(expected))
+    assert same.all(), f"differs at {np.flatnonzero(~same)}: {vector[~same]} against {expected[~same]}"
+    # Bit for bit, signed zeros included, wherever the value is a number.
+    numbers = ~np.isnan(expected)
+    assert np.array_equal(vector[numbers].view(np.int64), expected[numbers].view(np.int64))

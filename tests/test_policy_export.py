@@ -87,12 +87,13 @@ def test_metadata_round_trip(artefact: Path, net: BeliefEncoder) -> None:
     assert estimator.config == net.config
 
 
+@pytest.mark.parametrize("runtime", ["auto", "interpreter"])
 @pytest.mark.parametrize("config", CONFIGS, ids=IDS)
-def test_loaded_artefact_steps_like_the_eager_model(tmp_path: Path, config: EncoderConfig) -> None:
+def test_loaded_artefact_steps_like_the_eager_model(tmp_path: Path, config: EncoderConfig, runtime: str) -> None:
     # The parity test: side by side over a long sequence, hidden state carried by both.
     net = make_net(config, seed=3)
     export(net, tmp_path / "e.pt", {})
-    estimator = load(tmp_path / "e.pt")
+    estimator = load(tmp_path / "e.pt", runtime=runtime)
     h = net.initial_state()
     worst = 0.0
     with torch.no_grad():
@@ -135,6 +136,42 @@ def test_bad_input_is_refused_and_leaves_the_state(artefact: Path) -> None:
         with pytest.raises(EstimatorInputError):
             estimator.step(bad)
     assert np.array_equal(estimator.hidden_state, before)
+
+
+def test_static_runtime_steps_the_frozen_graph_exactly_as_the_interpreter(artefact: Path) -> None:
+    static, interpreted = load(artefact, runtime="static"), load(artefact, runtime="interpreter")
+    assert (static.runtime, interpreted.runtime) == ("static", "interpreter")
+    assert load(artefact).runtime == "static"  # this torch has it, so auto takes it
+    kept = []
+    for x in raw_inputs(make_net(EncoderConfig()), 300, seed=8):
+        y = static.step(x)
+        np.testing.assert_array_equal(y, interpreted.step(x))
+        kept.append((y, y.copy()))
+    np.testing.assert_array_equal(static.hidden_state, interpreted.hidden_state)
+    # The step's one input buffer and Static Runtime's planned buffers never show through an output kept.
+    assert all(np.array_equal(y, copy) for y, copy in kept)
+
+
+def test_a_torch_without_static_runtime_falls_back_to_the_interpreter(
+    artefact: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delattr(torch._C, "_jit_to_static_module")
+    assert load(artefact).runtime == "interpreter"
+    with pytest.raises(ArtefactError, match="has no Static Runtime"):
+        load(artefact, runtime="static")
+    with pytest.raises(ValueError, match="runtime must be one of"):
+        load(artefact, runtime="onnx")
+
+
+def test_input_of_other_types_is_converted_or_refused(artefact: Path) -> None:
+    estimator = load(artefact)
+    x = raw_inputs(make_net(EncoderConfig()), 1)[0]
+    from_list = estimator.step(list(x))
+    estimator.reset()
+    np.testing.assert_array_equal(from_list, estimator.step(x.astype(np.float32)))
+    for bad in (["a"] * 21, [None] * 21, 1.0):
+        with pytest.raises(EstimatorInputError):
+            estimator.step(bad)
 
 
 def test_load_sets_one_thread(artefact: Path) -> None:

@@ -27,6 +27,8 @@ from typing import Any, ParamSpec, TypeVar, cast
 import numpy as np
 import numpy.typing as npt
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.errors import MotorNoReply, PortError
 from drivers.fake.memory import MemoryImu, MemoryMotorBus
@@ -34,7 +36,7 @@ from goatd.base.contract import ANGULAR_VELOCITY_SLICE, LINEAR_VELOCITY_SLICE
 from goatd.daemon import DaemonError, config
 from goatd.daemon.clock import SystemClock
 from goatd.daemon.controller import Controller
-from goatd.daemon.scheduler import HEALTH_INTERVAL_S, TickLoop, Watchdog, motor_names
+from goatd.daemon.scheduler import HEALTH_INTERVAL_S, STATS_KEPT, Percentiles, TickLoop, Watchdog, motor_names
 from goatd.sdnotify import SdNotifier
 
 P = ParamSpec("P")
@@ -843,3 +845,21 @@ def test_a_failed_read_on_the_real_clock_leaves_no_never_retrieved_future(caplog
 
 def _raise_no_reply() -> None:
     raise MotorNoReply(11, "no status packet")
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(0.0, 10.0), min_size=1, max_size=50),
+    st.integers(0, 2 * STATS_KEPT),
+    st.integers(0, 2**32 - 1),
+)
+def test_diag_percentiles_are_numpys_over_the_last_values_kept(head: list[float], n_more: int, seed: int) -> None:
+    values = np.concatenate([head, np.random.default_rng(seed).exponential(0.002, n_more)])
+    kept = Percentiles()
+    for value in values:
+        kept.add(float(value))
+    last = values[-STATS_KEPT:]
+    np.testing.assert_array_equal(kept.values, last)
+    p50, p99 = np.percentile(last, [50.0, 99.0])
+    assert kept.summary() == {"p50": float(p50), "p99": float(p99), "max": float(last.max())}
+    assert Percentiles().summary() == {"p50": None, "p99": None, "max": None}

@@ -173,12 +173,19 @@ class Simulator(Child):
 
 
 @contextmanager
-def simulator(tmp: Path, robot: str, *args: str, zenoh: bool = True, name: str = "") -> Iterator[Simulator]:
+def simulator(
+    tmp: Path, robot: str, *args: str, zenoh: bool = True, name: str = "", config_yaml: str = ""
+) -> Iterator[Simulator]:
     """``goatd sim ARGS`` for robot id ``robot``, listening on a free loopback port (or ``--no-zenoh``); its config
-    and stderr go to ``tmp``/``name``.yaml and .err (``name`` defaults to sim_<port>)."""
+    (the rig's, then ``config_yaml``: e.g. the motors' baud rate its emulator paces) and stderr go to
+    ``tmp``/``name``.yaml and .err (``name`` defaults to sim_<port>)."""
     port = free_loopback_port() if zenoh else None
     stem = name or (f"sim_{port}" if port else f"sim_{time.monotonic_ns()}")
-    config = ("--config", str(write_config(tmp / f"{stem}.yaml", robot, listen=port))) if port else ("--no-zenoh",)
+    config = (
+        ("--config", str(write_config(tmp / f"{stem}.yaml", robot, listen=port, extra=config_yaml)))
+        if port
+        else ("--no-zenoh",)
+    )
     stderr_path = tmp / f"{stem}.err"
     with ExitStack() as stack:
         with stderr_path.open("wb") as err:

@@ -7,6 +7,14 @@ numpy scalars and arrays become Python numbers and lists, tuples lists. Mapping 
 would silently turn an int key into a string, which does not read back as the same key). Reading is strict the
 other way: ``NaN`` and ``Infinity``, which Python's json accepts, are not JSON and are refused, so what goatd
 reads it could also have written.
+
+Two writers of the same values. :func:`dumps` (Python's json after a walk) writes every log, report and file:
+its text is stable across goatd versions, so a dataset's hash does not change with the encoder.
+:func:`dumps_compact` writes what goes out every tick (the daemon's telemetry): orjson, in Rust, 16-18× faster
+on a tick's two messages (benchmarks/tick.py), falling back to the walk for whatever orjson refuses, so it
+accepts and refuses what :func:`dumps` does (and names the bad value the same way). The two may spell a number
+differently (``1e-05`` / ``0.00001``), never its value: both write the shortest text that reads back as the
+same double.
 """
 
 from __future__ import annotations
@@ -14,9 +22,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Final
+
+import orjson
 
 from goatd.base.errors import GoatdError
+
+_ORJSON_OPTIONS: Final = orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
+"""Dataclasses and datetimes go to the hook (and so to the walk, which refuses them), as :func:`dumps` does."""
 
 
 class NotJsonError(GoatdError, TypeError):
@@ -39,6 +52,25 @@ def dumps(value: Any, *, indent: int | None = None, sort_keys: bool = False) -> 
     return json.dumps(
         plain(value), ensure_ascii=False, separators=separators, indent=indent, sort_keys=sort_keys, allow_nan=False
     )
+
+
+def dumps_compact(value: Any) -> bytes:
+    """``value`` as compact JSON, UTF-8 (module docstring: the same values as :func:`dumps`, faster)."""
+    try:
+        return orjson.dumps(value, default=_numpy_to_plain, option=_ORJSON_OPTIONS)
+    except orjson.JSONEncodeError:
+        # Non-string keys, big integers, Mappings that are not dicts, sets, lone surrogates...: the walk writes
+        # what JSON has and names what it has not; ASCII, so that even a lone surrogate is valid text (escaped).
+        return json.dumps(plain(value), separators=(",", ":"), allow_nan=False).encode("ascii")
+
+
+def _numpy_to_plain(value: Any) -> Any:
+    # numpy through tolist(), as the walk does: a float32 is written as the double it is (0.10000000149011612),
+    # not as orjson's own numpy path would, as the shortest float32 text (0.1).
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    raise TypeError(type(value).__name__)
 
 
 def loads(raw: bytes | str) -> Any:

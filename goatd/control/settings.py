@@ -62,7 +62,7 @@ class ControlSettings:
     rate_hz: float = setting(
         20.0,
         unit="Hz",
-        doc="control loop rate (absolute deadlines); the paper runs 20 Hz, 100 Hz must also hold",
+        doc="control loop rate (absolute deadlines); the paper runs 20 Hz, 100 and 200 Hz hold",
         ge=1.0,
         le=200.0,
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import time
-from typing import Any, Protocol
+from typing import Any, Final, Protocol
 
 
 class Clock(Protocol):
@@ -34,9 +34,21 @@ class Clock(Protocol):
         ...
 
 
+FINE_WAIT_S: Final = 0.002
+"""The last stretch before a deadline, slept in ``time.sleep`` rather than on the loop. asyncio's selector waits in
+whole milliseconds rounded up (epoll_wait takes ms), so a loop timer fires late: 0.5-0.7 ms on average, and at
+some periods (100 Hz on the 2-core VM) 1.2-1.6 ms late for every tick; 2 ms of margin was early at every rate
+from 20 to 200 Hz there (benchmarks/daemon.py's empty loop uses this same wait)."""
+
+
 class SystemClock:
     """The real clock: ``time.monotonic()`` (asyncio's own loop time) and ``time.time()``; waits on the running
-    event loop, so commands and signals are served while the loop waits."""
+    event loop, so commands and signals are served while the loop waits.
+
+    A deadline is waited for on the loop until :data:`FINE_WAIT_S` before it, then the rest in ``time.sleep`` (the
+    kernel's high-resolution timer: ~0.08 ms late): the tick starts on time, and the loop is deaf for at most those
+    2 ms (a stop waits them out; commands wait in zenoh's rings anyway; the bus and IMU threads run, as the sleep
+    releases the GIL)."""
 
     def monotonic(self) -> float:
         return time.monotonic()
@@ -45,9 +57,14 @@ class SystemClock:
         return time.time()
 
     async def sleep_until(self, deadline_s: float, wake: asyncio.Future[Any]) -> None:
-        delay = deadline_s - time.monotonic()
-        if delay > 0.0:
-            await asyncio.wait({wake}, timeout=delay)
+        coarse_s = deadline_s - FINE_WAIT_S - time.monotonic()
+        if coarse_s > 0.0:
+            await asyncio.wait({wake}, timeout=coarse_s)
+        if wake.done():
+            return
+        fine_s = deadline_s - time.monotonic()
+        if fine_s > 0.0:
+            time.sleep(fine_s)
 
     async def wait(self, job: concurrent.futures.Future[Any], timeout_s: float) -> bool:
         waiter = asyncio.wrap_future(job)

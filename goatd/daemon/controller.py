@@ -43,7 +43,7 @@ from goatd.control.settings import rim_speed_limit_m_s
 from goatd.daemon.commands import CommandRejected, parse, parse_morph, parse_reboot, parse_velocity, short
 from goatd.daemon.config import Config
 from goatd.daemon.estimate import EstimatePath, Estimator
-from goatd.daemon.inputs import inputs_from_record, sensors_record
+from goatd.daemon.inputs import InputVector, sensors_record
 from goatd.daemon.messages import state_message
 
 log = logging.getLogger("goatd.daemon")
@@ -99,6 +99,7 @@ class Controller:
         self.cfg = cfg
         self.control = control
         self.estimate = EstimatePath(estimator, control)
+        self._inputs = InputVector()
         self.pid = VelocityPid.from_settings(control)
         self.mixer = WheelMixer.from_settings(control, rim_speed_limit_m_s(control, cfg.motors.wheels))
         start = (float(initial_tendon_m[0]), float(initial_tendon_m[1]))
@@ -230,7 +231,7 @@ class Controller:
                 faults.append("motors.write_gap")
                 resume = True
 
-        # Inputs, through the training pipeline's own functions.
+        # The record published on sensors, and the same readings as the estimator's inputs (goatd.daemon.inputs).
         record = sensors_record(
             seq=self.seq,
             t_unix_s=t_unix_s,
@@ -240,7 +241,11 @@ class Controller:
             wheel_command_m_s=self.mixer.sides_m_s,
             winch_command_m=self.winch.values,
         )
-        x = inputs_from_record(record) if motors is not None else None
+        x = (
+            self._inputs.fill(imu=imu, motors=motors, wheel_command_m_s=self.mixer.sides_m_s)
+            if motors is not None
+            else None
+        )
         if x is not None and bool(np.isfinite(x).all()):
             gap = self._last_step_s is not None and now_s - self._last_step_s > self.cfg.daemon.estimator_gap_s
             if self._reset_requested or gap:

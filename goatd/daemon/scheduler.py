@@ -31,12 +31,12 @@ import asyncio
 import concurrent.futures
 import logging
 import math
-from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from drivers.errors import DriverError, PortError
 from drivers.interfaces import Imu, MotorBus, MotorHealth, MotorSample
@@ -70,20 +70,46 @@ class Watchdog(Protocol):
 
 
 class Percentiles:
-    """Recent values of one per-tick figure, summarised for diag."""
+    """The last STATS_KEPT values of one per-tick figure, summarised for diag.
+
+    A ring of floats rather than a deque, and the two percentiles read off one sort: seven summaries took 1.05 ms
+    with ``np.fromiter`` and ``np.percentile`` (a fifth of a 200 Hz period, once a second, inside a tick), 0.1 ms
+    this way, with np.percentile's values to the bit (its "linear" method, written out in :func:`percentile`)."""
 
     def __init__(self) -> None:
-        self.values: deque[float] = deque(maxlen=STATS_KEPT)
+        self._ring = np.empty(STATS_KEPT, dtype=np.float64)
+        self._next = 0
+        self._count = 0
+
+    @property
+    def values(self) -> npt.NDArray[np.float64]:
+        """The values kept (a copy), oldest first."""
+        if self._count < STATS_KEPT:
+            return self._ring[: self._count].copy()
+        return np.roll(self._ring, -self._next)
 
     def add(self, value: float) -> None:
-        self.values.append(value)
+        self._ring[self._next] = value
+        self._next = (self._next + 1) % STATS_KEPT
+        self._count = min(self._count + 1, STATS_KEPT)
 
     def summary(self) -> dict[str, float | None]:
-        if not self.values:
+        if not self._count:
             return {"p50": None, "p99": None, "max": None}
-        a = np.fromiter(self.values, dtype=np.float64)
-        p50, p99 = np.percentile(a, [50.0, 99.0])
-        return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+        ordered = np.sort(self._ring[: self._count])
+        return {"p50": percentile(ordered, 0.5), "p99": percentile(ordered, 0.99), "max": float(ordered[-1])}
+
+
+def percentile(ordered: npt.NDArray[np.float64], q: float) -> float:
+    """``np.percentile(values, 100 q)`` of sorted, finite ``ordered`` (numpy's default "linear" method: its virtual
+    index and its two-sided interpolation, so the value is the same to the bit)."""
+    n = len(ordered)
+    index = (n - 1) * q
+    lower = min(math.floor(index), n - 1)
+    upper = min(lower + 1, n - 1)
+    t = index - lower
+    a, b = float(ordered[lower]), float(ordered[upper])
+    return b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
 
 
 @dataclass(slots=True)

@@ -40,9 +40,9 @@ command to survive a burst of garbage on its key (a peer fuzzing cmd/vel at 2 kH
 The worst a flood can cost a tick is this many parses per key, ~25 µs each."""
 
 
-def dumps(message: Mapping[str, Any]) -> str:
-    """A message as published: compact JSON, non-finite numbers as null."""
-    return jsonsafe.dumps(message)
+def dumps(message: Mapping[str, Any]) -> bytes:
+    """A message as published: compact JSON (UTF-8), non-finite numbers as null."""
+    return jsonsafe.dumps_compact(message)
 
 
 class Telemetry:
