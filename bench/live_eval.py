@@ -247,7 +247,8 @@ def markdown(report: dict[str, Any]) -> str:
     lines = [
         "# The estimator live, in the loop it runs in (`make live-eval`)",
         "",
-        f"`python -m bench.live_eval --script {report['script']} --seeds {' '.join(map(str, seeds))}`: estimator "
+        f"`python -m bench.live_eval --script {report['script']} --seeds {' '.join(map(str, seeds))} "
+        f"--rate {report.get('rate_hz', 20.0):g}`: estimator "
         f"`{report['estimator']}`, revision {report['revision']}, {report['wall_s'] / 60:.1f} min wall.",
         "",
         "The real `goatd run` (default config: the paper's gains, PID on, the estimated W; wider motor-reply "
@@ -364,6 +365,13 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="the simulator's noise seeds")
     parser.add_argument("--script", choices=tuple(SCRIPTS), default="full", help="the drive (default full)")
     parser.add_argument("--estimator", type=Path, help="estimator artefact (default: the shipped one)")
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=20.0,
+        metavar="HZ",
+        help="the daemon's control.rate_hz (default 20: the estimator's training rate)",
+    )
     parser.add_argument("--out", type=Path, default=Path("reports/live"))
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed or a segment unscored")
     parser.add_argument(
@@ -379,7 +387,9 @@ def main(argv: list[str]) -> int:
         parser.error(f"--mute-mocap: no scored segment {', '.join(unknown)} in the {script.name} script")
     if args.attempts < 1:
         parser.error("--attempts: at least 1")
-    config = LINK_YAML
+    if not 1.0 <= args.rate <= 200.0:
+        parser.error("--rate: 1..200 Hz, as control.rate_hz")
+    config = LINK_YAML + f"control: {{rate_hz: {args.rate}}}\n"
     if args.estimator is not None:
         config += f"daemon: {{estimator: {jsonsafe.dumps(str(args.estimator.resolve()))}}}\n"
     started = time.monotonic()
@@ -399,6 +409,7 @@ def main(argv: list[str]) -> int:
         "script": script.name,
         "seeds": args.seeds,
         "estimator": str(args.estimator or DaemonSettings().estimator),
+        "rate_hz": args.rate,
         "revision": git_revision(),
         "muted_mocap": args.mute_mocap,
         "repeated": repeated,

@@ -207,3 +207,13 @@ def test_a_daemon_that_does_not_come_up_fails_the_run_with_its_stderr(
     err = capsys.readouterr().err
     assert code == 1 and "goatd run exited" in err and "no_such_estimator.pt" in err
     assert not (tmp_path / "live.json").exists()
+
+
+@pytest.mark.parametrize("rate", ["0.5", "500"])
+def test_a_control_rate_the_daemon_refuses_is_refused_before_anything_runs(
+    tmp_path: Path, rate: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as refused:
+        live_eval.main(["--script", "smoke", "--seeds", "1", "--out", str(tmp_path), "--rate", rate])
+    assert refused.value.code == 2 and "--rate: 1..200 Hz" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
