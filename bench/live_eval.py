@@ -53,6 +53,13 @@ from goatd.daemon import DaemonSettings
 
 ROBOT = "live"
 LINK_YAML = "motors: {reply_margin_s: 0.015, read_budget_s: 0.045}\n"
+
+
+def link_yaml(baudrate: int) -> str:
+    """:data:`LINK_YAML` with the bus at ``baudrate`` bit/s."""
+    return LINK_YAML.replace("}", f", baudrate: {baudrate}}}")
+
+
 """Wider motor-reply timeouts than the robot's (4 ms of slack on each reply, 30 ms a tick): this measures the
 estimator, and a host busy with other work starves the emulated motors' threads, which at the robot's timeouts
 loses the readings, and with them the estimate, of up to a third of the ticks (flagged motors.read, motors.busy
@@ -248,7 +255,8 @@ def markdown(report: dict[str, Any]) -> str:
         "# The estimator live, in the loop it runs in (`make live-eval`)",
         "",
         f"`python -m bench.live_eval --script {report['script']} --seeds {' '.join(map(str, seeds))} "
-        f"--rate {report.get('rate_hz', 20.0):g}`: estimator "
+        f"--rate {report.get('rate_hz', 20.0):g} --baud {report.get('baudrate', 1_000_000)}"
+        f"{' --trained-rate' if report.get('trained_rate') else ''}`: estimator "
         f"`{report['estimator']}`, revision {report['revision']}, {report['wall_s'] / 60:.1f} min wall.",
         "",
         "The real `goatd run` (default config: the paper's gains, PID on, the estimated W; wider motor-reply "
@@ -341,7 +349,7 @@ def plot(report: dict[str, Any], path: Path) -> None:
 
 
 def _run_seed(
-    tmp: Path, script: Script, seed: int, config: str, *, mute: Sequence[str], attempts: int
+    tmp: Path, script: Script, seed: int, config: str, *, mute: Sequence[str], attempts: int, sim_yaml: str = ""
 ) -> tuple[Recording, tuple[Truth, Estimates], dict[str, WindowScore], list[dict[str, Any]]]:
     """One seed's run, scored, repeated (up to ``attempts`` runs in all) while a segment that was not muted is left
     without estimates or truth: a host too busy to keep the simulator and the daemon's link to it in real time
@@ -349,7 +357,7 @@ def _run_seed(
     set_aside: list[dict[str, Any]] = []
     while True:
         print(f"live-eval: seed {seed}, {script.name} script, run {len(set_aside) + 1}", file=sys.stderr, flush=True)
-        recording = drive(tmp, script, seed, ROBOT, config)
+        recording = drive(tmp, script, seed, ROBOT, config, sim_yaml=sim_yaml)
         muted = [span for g, span in zip(script.segments, recording.spans, strict=True) if g.name in mute]
         observation = recording.observed(muted)
         scores = score_run(recording, script, *observation)
@@ -372,6 +380,14 @@ def main(argv: list[str]) -> int:
         metavar="HZ",
         help="the daemon's control.rate_hz (default 20: the estimator's training rate)",
     )
+    parser.add_argument(
+        "--baud", type=int, default=1_000_000, metavar="BIT_S", help="motors.baudrate, the daemon's and the simulator's"
+    )
+    parser.add_argument(
+        "--trained-rate",
+        action="store_true",
+        help="step the estimator at its training rate in a faster loop (daemon.estimator_every_tick: false)",
+    )
     parser.add_argument("--out", type=Path, default=Path("reports/live"))
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed or a segment unscored")
     parser.add_argument(
@@ -389,15 +405,28 @@ def main(argv: list[str]) -> int:
         parser.error("--attempts: at least 1")
     if not 1.0 <= args.rate <= 200.0:
         parser.error("--rate: 1..200 Hz, as control.rate_hz")
-    config = LINK_YAML + f"control: {{rate_hz: {args.rate}}}\n"
+    config = link_yaml(args.baud) + f"control: {{rate_hz: {args.rate}}}\n"
+    daemon_section = []
     if args.estimator is not None:
-        config += f"daemon: {{estimator: {jsonsafe.dumps(str(args.estimator.resolve()))}}}\n"
+        daemon_section.append(f"estimator: {jsonsafe.dumps(str(args.estimator.resolve()))}")
+    if args.trained_rate:
+        daemon_section.append("estimator_every_tick: false")
+    if daemon_section:
+        config += f"daemon: {{{', '.join(daemon_section)}}}\n"
     started = time.monotonic()
     runs, repeated = [], []
     try:
         with tempfile.TemporaryDirectory(prefix="live_eval_") as tmp:
             for seed in args.seeds:
-                run = _run_seed(Path(tmp), script, seed, config, mute=args.mute_mocap, attempts=args.attempts)
+                run = _run_seed(
+                    Path(tmp),
+                    script,
+                    seed,
+                    config,
+                    mute=args.mute_mocap,
+                    attempts=args.attempts,
+                    sim_yaml=f"motors: {{baudrate: {args.baud}}}\n",
+                )
                 runs.append(run[:3])
                 repeated += run[3]
     except RigError as exc:
@@ -410,6 +439,8 @@ def main(argv: list[str]) -> int:
         "seeds": args.seeds,
         "estimator": str(args.estimator or DaemonSettings().estimator),
         "rate_hz": args.rate,
+        "trained_rate": args.trained_rate,
+        "baudrate": args.baud,
         "revision": git_revision(),
         "muted_mocap": args.mute_mocap,
         "repeated": repeated,

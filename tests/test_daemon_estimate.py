@@ -19,7 +19,9 @@ from goatd.base.contract import (
 from goatd.base.contract import IMU_GRAVITY_SLICE as IMU_GRAVITY
 from goatd.base.contract import IMU_RATE_SLICE as IMU_RATE
 from goatd.control.settings import ControlSettings
-from goatd.daemon.estimate import EstimatePath, GyroCorrection, vertical_rate_rad_s
+from goatd.daemon import config
+from goatd.daemon.controller import Controller
+from goatd.daemon.estimate import EstimatePath, GyroCorrection, network_stride, vertical_rate_rad_s
 
 PERIOD_S = 0.05
 TAU_S = 1.0
@@ -153,3 +155,39 @@ def test_the_path_steps_corrects_measures_and_names_what_went_wrong() -> None:
     assert path.step(_inputs(0.1)).fault == "estimator.width"
     path.reset()
     assert network.resets == 1 and path.gyro.value_rad_s == 0.0
+
+
+def test_a_stride_steps_the_network_at_its_trained_rate_and_holds_its_outputs_between() -> None:
+    network = _Network(yaw_rad_s=0.2)
+    path = EstimatePath(network, ControlSettings(rate_hz=200.0), stride=10)
+    estimates = [path.step(_inputs(0.2)) for _ in range(25)]
+    assert network.steps == 3  # ticks 0, 10 and 20
+    assert [e.policy_s > 0.0 for e in estimates] == [k % 10 == 0 for k in range(25)]
+    assert all(e.fault is None and e.outputs is not None for e in estimates)
+    assert all(e.yaw_rad_s == pytest.approx(0.2, abs=0.01) for e in estimates)  # held, not dropped
+    # A due step waits for usable inputs rather than being skipped: the next usable tick steps.
+    missing = _inputs(0.2)
+    missing[IMU_RATE] = math.nan
+    for _ in range(5):
+        path.step(_inputs(0.2))
+    assert path.step(missing).fault == "estimator.inputs" and network.steps == 3
+    path.step(_inputs(0.2))
+    assert network.steps == 4
+    # A reset starts over: the next tick steps the fresh hidden state.
+    path.reset()
+    path.step(_inputs(0.2))
+    assert network.steps == 5
+    with pytest.raises(ValueError, match="stride"):
+        EstimatePath(network, ControlSettings(), stride=0)
+
+
+def test_the_stride_comes_from_the_loops_rate_and_the_artefacts_training_rate() -> None:
+    trained_20 = {"contract": {"rate_hz": 20.0}}
+    assert [network_stride(rate, trained_20) for rate in (20.0, 100.0, 200.0, 10.0)] == [1, 5, 10, 1]
+    assert network_stride(200.0, {"contract": {"rate_hz": 100.0}}) == 2
+    assert network_stride(200.0, {}) == 10  # no contract: goatd.base.contract's 20 Hz
+    for every_tick, expected in ((True, 1), (False, 10)):
+        flag = str(every_tick).lower()
+        cfg = config.loads(f"robot: {{id: t}}\ncontrol: {{rate_hz: 200}}\ndaemon: {{estimator_every_tick: {flag}}}\n")
+        controller = Controller(cfg, _Network(yaw_rad_s=0.0), initial_tendon_m=(1.0, 1.0))
+        assert controller.estimate.stride == expected

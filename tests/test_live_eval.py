@@ -161,7 +161,7 @@ def test_a_run_a_busy_host_left_unscored_is_set_aside_and_run_again(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     runs = [_recording(1, estimated=False), _recording(1, estimated=True)]
-    monkeypatch.setattr(live_eval, "drive", lambda *args: runs.pop(0))
+    monkeypatch.setattr(live_eval, "drive", lambda *args, **kwargs: runs.pop(0))
     _, _, scores, set_aside = live_eval._run_seed(tmp_path, live_eval.SMOKE, 1, "", mute=[], attempts=3)
     assert not runs and all(s.flag is None for s in scores.values())
     assert scores["rover_straight"].u_x_mae_m_s < 1e-3 and scores["rover_yaw_-1.0"].yaw_gain == pytest.approx(1.0)

@@ -114,10 +114,11 @@ def _act(event: Event, run: Daemon, operator: Operator) -> None:
         operator.morph(event.morph)
 
 
-def drive(tmp: Path, script: Script, seed: int, robot: str, config_yaml: str = "") -> Recording:
-    """One continuous run of ``script`` on a fresh ``goatd sim`` (noise seed ``seed``) and ``goatd run`` (its config
-    the rig's plus ``config_yaml``) for robot id ``robot``; their configs and logs go to ``tmp``. RigError, with
-    the child's stderr, when one does not come up or exits during the run."""
+def drive(tmp: Path, script: Script, seed: int, robot: str, config_yaml: str = "", *, sim_yaml: str = "") -> Recording:
+    """One continuous run of ``script`` on a fresh ``goatd sim`` (noise seed ``seed``; its config the rig's plus
+    ``sim_yaml``) and ``goatd run`` (its config the rig's plus ``config_yaml``) for robot id ``robot``; their
+    configs and logs go to ``tmp``. RigError, with the child's stderr, when one does not come up or exits during
+    the run."""
     started = time.monotonic()
     scenario = tmp / f"hold_{script.start_shape}.yaml"
     scenario.write_text(
@@ -125,7 +126,9 @@ def drive(tmp: Path, script: Script, seed: int, robot: str, config_yaml: str = "
     )
     recording = Recording(seed)
     with (
-        simulator(tmp, robot, "--scenario", str(scenario), "--seed", str(seed), name=f"sim_seed{seed}") as sim,
+        simulator(
+            tmp, robot, "--scenario", str(scenario), "--seed", str(seed), name=f"sim_seed{seed}", config_yaml=sim_yaml
+        ) as sim,
         daemon(tmp, sim, config_yaml, topics=("state",), name=f"daemon_seed{seed}") as run,
         Operator(run.session, robot) as operator,
     ):

@@ -56,6 +56,14 @@ class DaemonSettings:
         ge=0,
         le=50,
     )
+    estimator_every_tick: bool = setting(
+        True,
+        doc=(
+            "step the estimator every tick; false: at the rate it was trained at (its artefact's contract rate_hz, "
+            "20 Hz) in a faster loop, its outputs held between steps (at 200 Hz, stepping every tick doubles its "
+            "errors: README, Benchmarks)"
+        ),
+    )
     estimator_gap_s: float = setting(
         0.25,
         unit="s",

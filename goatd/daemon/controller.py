@@ -42,7 +42,7 @@ from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid
 from goatd.control.settings import rim_speed_limit_m_s
 from goatd.daemon.commands import CommandRejected, parse, parse_morph, parse_reboot, parse_velocity, short
 from goatd.daemon.config import Config
-from goatd.daemon.estimate import EstimatePath, Estimator
+from goatd.daemon.estimate import EstimatePath, Estimator, network_stride
 from goatd.daemon.inputs import InputVector, sensors_record
 from goatd.daemon.messages import state_message
 
@@ -98,7 +98,9 @@ class Controller:
         control = cfg.control
         self.cfg = cfg
         self.control = control
-        self.estimate = EstimatePath(estimator, control)
+        every_tick = cfg.daemon.estimator_every_tick
+        stride = 1 if every_tick else network_stride(control.rate_hz, estimator.metadata)
+        self.estimate = EstimatePath(estimator, control, stride=stride)
         self._inputs = InputVector()
         self.pid = VelocityPid.from_settings(control)
         self.mixer = WheelMixer.from_settings(control, rim_speed_limit_m_s(control, cfg.motors.wheels))

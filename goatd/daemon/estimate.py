@@ -41,6 +41,7 @@ from goatd.base.contract import (
     IMU_GRAVITY_SLICE,
     IMU_RATE_SLICE,
     LINEAR_VELOCITY_SLICE,
+    RATE_HZ,
     WIDTH_LEFT_POINTS,
     WIDTH_RIGHT_POINTS,
 )
@@ -143,18 +144,40 @@ class Estimate:
     """Time spent in the network's step."""
 
 
-class EstimatePath:
-    """Network, gyro correction, width and velocities, step by step (module docstring)."""
+def trained_rate_hz(metadata: dict[str, object]) -> float:
+    """The rate the estimator was trained at, from its artefact's contract (goatd.base.contract's as a fallback)."""
+    contract = metadata.get("contract")
+    rate = contract.get("rate_hz") if isinstance(contract, dict) else None
+    return float(rate) if isinstance(rate, int | float) and rate > 0 else RATE_HZ
 
-    def __init__(self, estimator: Estimator, control: ControlSettings) -> None:
+
+def network_stride(control_rate_hz: float, metadata: dict[str, object]) -> int:
+    """Ticks per network step that step the network at its trained rate (the nearest whole number, at least 1)."""
+    return max(1, round(control_rate_hz / trained_rate_hz(metadata)))
+
+
+class EstimatePath:
+    """Network, gyro correction, width and velocities, step by step (module docstring).
+
+    ``stride``: the network is stepped on every stride-th tick with usable inputs, its outputs held in between
+    (the gyro correction, W and the velocities still follow every tick); 1 steps it every tick."""
+
+    def __init__(self, estimator: Estimator, control: ControlSettings, *, stride: int = 1) -> None:
+        if stride < 1:
+            raise ValueError(f"stride must be at least 1, not {stride}")
         self.estimator = estimator
+        self.stride = stride
         self.width = WidthSource.from_settings(control, *width_points(estimator.metadata))
         self.gyro = GyroCorrection(control.gyro_correction_s, control.period_s, control.gyro_correction_max_rad_s)
+        self._held: FloatArray | None = None
+        self._ticks_to_step = 0
 
     def reset(self) -> None:
         """A fresh hidden state and no gyro correction (it was learned against the old state's estimates)."""
         self.estimator.reset()
         self.gyro.reset()
+        self._held = None
+        self._ticks_to_step = 0
 
     def step(self, x: FloatArray | None) -> Estimate:
         """One step on the 21 inputs ``x``; None or a non-finite vector is not stepped (fault estimator.inputs)."""
@@ -162,9 +185,14 @@ class EstimatePath:
         fault: str | None = None
         policy_s = 0.0
         if x is not None and bool(np.isfinite(x).all()):
-            started = time.perf_counter()
-            y = np.asarray(self.estimator.step(x), dtype=np.float64)
-            policy_s = time.perf_counter() - started
+            if self._held is None or self._ticks_to_step == 0:
+                started = time.perf_counter()
+                y = np.asarray(self.estimator.step(x), dtype=np.float64)
+                policy_s = time.perf_counter() - started
+                self._held, self._ticks_to_step = y, self.stride - 1
+            else:
+                y = self._held
+                self._ticks_to_step -= 1
             if bool(np.isfinite(y).all()):
                 outputs = self.gyro.apply(x, y)
             else:
