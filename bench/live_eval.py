@@ -52,14 +52,14 @@ from goatd.base.revision import git_revision
 from goatd.daemon import DaemonSettings
 
 ROBOT = "live"
-LINK_YAML = "motors: {reply_margin_s: 0.015, read_budget_s: 0.045}\n"
 
 
-def link_yaml(baudrate: int) -> str:
-    """:data:`LINK_YAML` with the bus at ``baudrate`` bit/s."""
-    return LINK_YAML.replace("}", f", baudrate: {baudrate}}}")
+def link_yaml(baudrate: int = 1_000_000) -> str:
+    """The daemon's motors section here (:data:`LINK_YAML`), with the bus at ``baudrate`` bit/s."""
+    return f"motors: {{reply_margin_s: 0.015, read_budget_s: 0.045, baudrate: {baudrate}}}\n"
 
 
+LINK_YAML = link_yaml()
 """Wider motor-reply timeouts than the robot's (4 ms of slack on each reply, 30 ms a tick): this measures the
 estimator, and a host busy with other work starves the emulated motors' threads, which at the robot's timeouts
 loses the readings, and with them the estimate, of up to a third of the ticks (flagged motors.read, motors.busy

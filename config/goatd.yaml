@@ -108,7 +108,7 @@ daemon:                        # goatd run: the estimator artefact, fault recove
   reboot_on_hardware_error: false  # true: reboot a motor reporting a hardware error; false: wheels stay stopped, error reported
   reboot_interval_s: 10.0      # s; least time between automatic reboots of one motor
   realtime_priority: 20        # SCHED_FIFO priority of the control loop (1..50, the unit's LimitRTPRIO); 0: normal; refused: normal, in diag
-  estimator_every_tick: true   # step the estimator every tick; false: at its training rate (20 Hz) in a faster loop, outputs held between
+  estimator_every_tick: true   # step the estimator every tick; false: at its training rate (20 Hz) in a faster loop, outputs held (no better at 200 Hz)
   estimator_gap_s: 0.25        # s; estimator steps missed this long (bus/IMU fault) reset its hidden state first
   device_lost_exit_s: 10.0     # s; motor bus or IMU gone this long (reopened meanwhile, wheels stopped): exit 1, systemd restarts
 

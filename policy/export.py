@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
+import math
 import os
 import tempfile
 import warnings
@@ -168,16 +169,30 @@ def _save_atomically(module: Any, target: Path, meta_json: str) -> None:
 
 def _check_traced(net: BeliefEncoder, traced: Any) -> None:
     # A trace records one path through Python; stepping both side by side catches a branch it froze wrongly.
+    error = _largest_difference(net.forward_step, traced, net.initial_state(), net.inputs.mean, net.inputs.std)
+    if not error <= EXPORT_TOLERANCE:
+        raise ArtefactError(f"the traced step differs from the eager model by {error:.3g}")
+
+
+def _largest_difference(
+    first: StepFunction, second: StepFunction, h0: Tensor, mean: Tensor | float = 0.0, std: Tensor | float = 1.0
+) -> float:
+    """The largest difference in y or h' between two steppers run side by side for EXPORT_CHECK_STEPS steps, each
+    carrying its own hidden state from ``h0``, on seeded inputs ``mean + std · N(0, 1)``."""
     generator = torch.Generator().manual_seed(0)
-    h_eager = h_traced = net.initial_state()
+    h_first = h_second = h0
+    error = 0.0
     with torch.no_grad():
         for _ in range(EXPORT_CHECK_STEPS):
-            x = net.inputs.mean + net.inputs.std * torch.randn(tables.N_INPUTS, generator=generator)
-            y_eager, h_eager = net.forward_step(x, h_eager)
-            y_traced, h_traced = traced(x, h_traced)
-            error = max(float((y_eager - y_traced).abs().max()), float((h_eager - h_traced).abs().max()))
-            if not error <= EXPORT_TOLERANCE:
-                raise ArtefactError(f"the traced step differs from the eager model by {error:.3g}")
+            x = mean + std * torch.randn(tables.N_INPUTS, generator=generator)
+            y_first, h_first = first(x, h_first)
+            y_second, h_second = second(x, h_second)
+            step_error = float(torch.maximum((y_first - y_second).abs().max(), (h_first - h_second).abs().max()))
+            if not step_error <= error:  # NaN included: it is returned as the difference
+                error = step_error
+                if math.isnan(error):
+                    break
+    return error
 
 
 class LoadedEstimator:
@@ -270,20 +285,13 @@ def _static_runtime(
     make = getattr(torch._C, "_jit_to_static_module", None)
     if make is None:
         return None, f"torch {torch.__version__} has no Static Runtime"
-    generator = torch.Generator().manual_seed(0)
-    h_static = h_reference = torch.zeros(hidden)
     try:
         static = cast(StepFunction, make(frozen._c))
-        with torch.no_grad():
-            for _ in range(EXPORT_CHECK_STEPS):
-                x = torch.randn(tables.N_INPUTS, generator=generator)
-                y_static, h_static = static(x, h_static)
-                y_reference, h_reference = reference(x, h_reference)
-                error = max(float((y_static - y_reference).abs().max()), float((h_static - h_reference).abs().max()))
-                if not error <= EXPORT_TOLERANCE:
-                    return None, f"its step differs from the interpreter's by {error:.3g}"
+        error = _largest_difference(static, reference, torch.zeros(hidden))
     except RuntimeError as e:
         return None, str(e).splitlines()[0]
+    if not error <= EXPORT_TOLERANCE:
+        return None, f"its step differs from the interpreter's by {error:.3g}"
     return static, ""
 
 

@@ -60,8 +60,8 @@ class DaemonSettings:
         True,
         doc=(
             "step the estimator every tick; false: at the rate it was trained at (its artefact's contract rate_hz, "
-            "20 Hz) in a faster loop, its outputs held between steps (at 200 Hz, stepping every tick doubles its "
-            "errors: README, Benchmarks)"
+            "20 Hz) in a faster loop, its outputs held between steps (measured live at 200 Hz: no better than "
+            "every tick; README, Benchmarks)"
         ),
     )
     estimator_gap_s: float = setting(

@@ -109,16 +109,9 @@ class InputVector:
         if imu is None:
             imu_part = [NAN] * 9
         else:
-            # policy.inputs.gravity_from_quaternion and sensor_inputs, term for term, on Python floats: the same
-            # IEEE operations in the same order as numpy's on one row.
-            w, x, y, z = (float(v) for v in imu.quaternion_wxyz)
-            norm2 = w * w + x * x + y * y + z * z
-            scale = 2.0 / norm2 if norm2 > 0.0 else NAN
-            gravity = (
-                -(scale * (x * z - w * y)),
-                -(scale * (y * z + w * x)),
-                -(1.0 - scale * (x * x + y * y)),
-            )
+            # The driver's gravity is policy.inputs.gravity_from_quaternion term for term on Python floats (the
+            # same IEEE operations in the same order as numpy's on one row), and so is the sum below.
+            gravity = imu.gravity_direction
             ax, ay, az = (float(v) for v in imu.acceleration_m_s2)
             imu_part = [
                 *gravity,
