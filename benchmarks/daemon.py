@@ -1,18 +1,20 @@
 """The daemon's tick, per stage: ``goatd run`` in its own process against ``goatd sim`` in another, as on the robot.
 
-For each setup (20 Hz, the default; 100 Hz; 200 Hz on the default 1 Mbit/s bus and on a 4 Mbit/s one) and each
-scheduling (normal, and SCHED_FIFO where this machine grants it), one daemon drives the simulated robot (yaw
-±0.5 rad/s, then 0.1 m/s, in turns) for ``MEASURE_S`` after a warm-up; the simulator's motor emulator paces its
-bytes at the same baud rate. Every ``state`` message carries the previous tick's stage times (``timing``: bus
-read, estimator step, control, publishing, the whole tick, and the tick's lateness against its absolute
-deadline); the figures below are their median and p99 over the measured window, from the messages this process
-received over loopback Zenoh. Overruns are the daemon's own count (``diag``'s ``loop.overruns``) over the window.
-CPU is the daemon process's user + system time over the window, as a share of one core. Side by side, in the
-same window, an empty asyncio absolute-deadline loop at the same rate runs in a third process: its lateness is
-this machine's own scheduling noise, and the ratio says how much of the daemon's lateness is the daemon's.
+For each setup (20 Hz, the default; 100 Hz; 200 Hz on the default 1 Mbit/s bus and on a 4 Mbit/s one, the latter
+also with its reads started 1.5 ms ahead of the deadline, ``daemon.read_ahead_s``) and each scheduling (normal,
+and SCHED_FIFO where this machine grants it), one daemon drives the simulated robot (yaw ±0.5 rad/s, then
+0.1 m/s, in turns) for ``MEASURE_S`` after a warm-up; the simulator's motor emulator paces its bytes at the same
+baud rate. Every ``state`` message carries the previous tick's stage times (``timing``: the tick's wait for the
+bus read, the read itself from its start, estimator step, control, publishing, the whole tick, and the tick's
+lateness against its absolute deadline); the figures below are their median and p99 over the measured window,
+from the messages this process received over loopback Zenoh. Overruns are the daemon's own count (``diag``'s
+``loop.overruns``) over the window. CPU is the daemon process's user + system time over the window, as a share of
+one core. Side by side, in the same window, an empty asyncio absolute-deadline loop at the same rate runs in a
+third process: its lateness is this machine's own scheduling noise, and the ratio says how much of the daemon's
+lateness is the daemon's.
 
-``python -m benchmarks.daemon --hold SECONDS --rate HZ --baud BIT_S`` measures one setup for as long as asked (the
-README's 10-minute hold at 200 Hz).
+``python -m benchmarks.daemon --hold SECONDS --rate HZ --baud BIT_S [--read-ahead S] [--priority N]`` measures one
+setup for as long as asked (the README's 10-minute hold at 200 Hz).
 """
 
 from __future__ import annotations
@@ -35,12 +37,18 @@ from bench.sim.rig import Operator, Simulator, daemon, simulator
 from goatd.daemon.clock import SystemClock
 from goatd.zenoh_session import key
 
-SETUPS = ((20.0, 1_000_000), (100.0, 1_000_000), (200.0, 1_000_000), (200.0, 4_000_000))
-"""(control rate Hz, motor bus bit/s)."""
+SETUPS = (
+    (20.0, 1_000_000, 0.0),
+    (100.0, 1_000_000, 0.0),
+    (200.0, 1_000_000, 0.0),
+    (200.0, 4_000_000, 0.0),
+    (200.0, 4_000_000, 0.0015),
+)
+"""(control rate Hz, motor bus bit/s, daemon.read_ahead_s)."""
 PRIORITIES = (0, 20)
 WARM_UP_S = 3.0
 MEASURE_S = 20.0
-STAGES = ("bus", "policy", "control", "publish", "tick", "lateness")
+STAGES = ("bus", "read", "policy", "control", "publish", "tick", "lateness")
 
 
 def cpu_s(pid: int) -> float:
@@ -82,17 +90,15 @@ def drive(elapsed_s: float) -> tuple[float, float]:
     return COMMANDS[int(elapsed_s / COMMAND_S) % len(COMMANDS)]
 
 
-def read_budget_s(rate_hz: float) -> float:
-    """motors.read_budget_s for a rate: the default 30 ms at 20 Hz, most of the period above (8 ms at 100 Hz)."""
-    return min(0.03, 0.8 / rate_hz)
+Setup = tuple[float, int, float]
 
 
-def _one(
-    tmp: Path, sim: Simulator, rate_hz: float, *, baudrate: int, priority: int, seconds: float
-) -> dict[str, object]:
+def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: float) -> dict[str, object]:
+    # motors.read_budget_s is left to the daemon, which caps it at most of the period (30 ms at 20 Hz, 4 at 200).
+    rate_hz, baudrate, ahead_s = setup
     config = (
-        f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}}}\n"
-        f"motors: {{baudrate: {baudrate}, read_budget_s: {read_budget_s(rate_hz)}}}\n"
+        f"control: {{rate_hz: {rate_hz}}}\ndaemon: {{realtime_priority: {priority}, read_ahead_s: {ahead_s}}}\n"
+        f"motors: {{baudrate: {baudrate}}}\n"
     )
     timings: list[dict[str, float]] = []
     measuring = False
@@ -126,14 +132,15 @@ def _one(
         diag1 = run.messages.wait_for("diag", lambda d: d["t"] > diag0["t"] + seconds, timeout_s=5.0)
         subscriber.undeclare()  # type: ignore[no-untyped-call]
     baseline = json.loads(empty.stdout)
+    ahead = f", read {ahead_s * 1e3:g} ms ahead" if ahead_s else ""
     row: dict[str, object] = {
-        "setup": f"{rate_hz:g} Hz, {baudrate / 1e6:g} Mbit/s, {diag1.get('scheduling', '?').split(' (')[0]}",
+        "setup": f"{rate_hz:g} Hz, {baudrate / 1e6:g} Mbit/s{ahead}, {diag1.get('scheduling', '?').split(' (')[0]}",
         "ticks": diag1["loop"]["ticks"] - diag0["loop"]["ticks"],
         "states received": len(timings),
     }
     p99_ms: dict[str, float] = {}
     for stage in STAGES:
-        values = np.asarray([t[stage] for t in timings]) * 1e3
+        values = np.asarray([t[stage] for t in timings if t.get(stage) is not None]) * 1e3  # read: None if failed
         row[f"{stage} p50 ms"] = float(np.percentile(values, 50))
         row[f"{stage} p99 ms"] = p99_ms[stage] = float(np.percentile(values, 99))
     row["empty loop lateness p50 / p99 ms"] = f"{baseline['p50'] * 1e3:.2f} / {baseline['p99'] * 1e3:.2f}"
@@ -145,18 +152,16 @@ def _one(
     return row
 
 
-def measure(
-    setups: tuple[tuple[float, int], ...], priorities: tuple[int, ...], seconds: float
-) -> list[dict[str, object]]:
+def measure(setups: tuple[Setup, ...], priorities: tuple[int, ...], seconds: float) -> list[dict[str, object]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        for baudrate in sorted({baud for _, baud in setups}):
+        for baudrate in sorted({setup[1] for setup in setups}):
             with simulator(tmp, "bench", config_yaml=f"motors: {{baudrate: {baudrate}}}\n") as sim:
-                for rate_hz, baud in setups:
-                    if baud == baudrate:
+                for setup in setups:
+                    if setup[1] == baudrate:
                         for priority in priorities:
-                            rows.append(_one(tmp, sim, rate_hz, baudrate=baudrate, priority=priority, seconds=seconds))
+                            rows.append(_one(tmp, sim, setup, priority=priority, seconds=seconds))
     # One row per figure reads better than a table 20 columns wide.
     return [{"figure": key, **{str(r["setup"]): r[key] for r in rows}} for key in rows[0] if key != "setup"]
 
@@ -168,16 +173,18 @@ def run() -> list[dict[str, object]]:
 def main(argv: list[str], table: Callable[[list[dict[str, object]]], str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.daemon")
     parser.add_argument("--empty-loop", nargs=2, type=float, metavar=("RATE_HZ", "SECONDS"))
-    parser.add_argument(
-        "--hold", type=float, metavar="SECONDS", help="one setup measured this long (normal scheduling)"
-    )
+    parser.add_argument("--hold", type=float, metavar="SECONDS", help="one setup measured this long")
     parser.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="--hold's control rate (200)")
     parser.add_argument("--baud", type=int, default=4_000_000, metavar="BIT_S", help="--hold's bus rate (4000000)")
+    parser.add_argument("--read-ahead", type=float, default=0.0, metavar="S", help="--hold's daemon.read_ahead_s (0)")
+    parser.add_argument(
+        "--priority", type=int, default=0, metavar="N", help="--hold's daemon.realtime_priority (0: normal)"
+    )
     args = parser.parse_args(argv)
     if args.empty_loop:  # the side-by-side baseline, in its own process
         print(json.dumps(_empty_loop(*args.empty_loop)))
     elif args.hold:
-        print(table(measure(((args.rate, args.baud),), (0,), args.hold)))
+        print(table(measure(((args.rate, args.baud, args.read_ahead),), (args.priority,), args.hold)))
     else:
         print(table(run()))
     return 0

@@ -11,7 +11,7 @@ motors:                        # the Dynamixel Protocol 2.0 bus (XM430-W350 moto
   latency_timer_s: 0.001       # s; USB-serial latency timer (udev sets the FTDI's to 1 ms); sizes reply timeouts
   reply_margin_s: 0.004        # s; slack on each reply timeout for host scheduling jitter (0-0.05; SDK stock: 2 ms + 32 ms)
   retries: 2                   # extra attempts of a failed read within one control tick, as read_budget_s allows
-  read_budget_s: 0.03          # s; most a failing read may take (retries, fallback, diagnosis): one retry at 20 Hz; ~0.008 at 100 Hz, ~0.004 at 200 Hz
+  read_budget_s: 0.03          # s; most a failing read may take (retries, fallback, diagnosis): one retry at 20 Hz; goatd run caps it at 0.8 of the period
   bus_watchdog_s: 0.1          # s; motors stop their wheels if the bus is silent this long (20 ms steps, 0.02-2.54)
   allowed_model_numbers: [1020]  # model numbers accepted at bring-up (1020 = XM430-W350); others are refused
   wheels:                      # four wheel motors, velocity mode
@@ -94,6 +94,7 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
   command_timeout_s: 0.5       # s; no velocity command this long: wheels ramp to zero, fault flagged
   imu_stale_s: 0.05            # s; IMU sample older than this: flagged stale
   imu_stop_s: 0.25             # s; IMU sample older than this: wheels ramp to zero until samples return
+  read_grace_s: 0.012         # s; a failed or missed motor read this soon after a good one keeps the last goals (0: hold at once)
   morph_rate_m_s: 0.05         # m/s; winch targets move towards a morph command at most this fast, per tendon
   min_tendon_m: 0.5            # m; shortest tendon length a morph command may ask for
   max_tendon_m: 1.8            # m; longest tendon length a morph command may ask for
@@ -109,6 +110,7 @@ daemon:                        # goatd run: the estimator artefact, fault recove
   reboot_interval_s: 10.0      # s; least time between automatic reboots of one motor
   realtime_priority: 20        # SCHED_FIFO priority of the control loop (1..50, the unit's LimitRTPRIO); 0: normal; refused: normal, in diag
   estimator_every_tick: true   # step the estimator every tick; false: at its training rate (20 Hz) in a faster loop, outputs held (no better at 200 Hz)
+  read_ahead_s: 0.0            # s; start each tick's motor read this long before its deadline (<= half the period; 0.0015 for 200 Hz)
   estimator_gap_s: 0.25        # s; estimator steps missed this long (bus/IMU fault) reset its hidden state first
   device_lost_exit_s: 10.0     # s; motor bus or IMU gone this long (reopened meanwhile, wheels stopped): exit 1, systemd restarts
 

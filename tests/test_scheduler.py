@@ -36,7 +36,15 @@ from goatd.base.contract import ANGULAR_VELOCITY_SLICE, LINEAR_VELOCITY_SLICE
 from goatd.daemon import DaemonError, config
 from goatd.daemon.clock import SystemClock
 from goatd.daemon.controller import Controller
-from goatd.daemon.scheduler import HEALTH_INTERVAL_S, STATS_KEPT, Percentiles, TickLoop, Watchdog, motor_names
+from goatd.daemon.scheduler import (
+    HEALTH_INTERVAL_S,
+    STATS_KEPT,
+    Percentiles,
+    TickLoop,
+    Watchdog,
+    fit_read_budget,
+    motor_names,
+)
 from goatd.sdnotify import SdNotifier
 
 P = ParamSpec("P")
@@ -286,7 +294,7 @@ class Rig:
 
 
 def _rig(text: str = "", *, watchdog: Watchdog | None = None) -> Rig:
-    cfg = config.loads("robot: {id: t}\n" + text)
+    cfg = fit_read_budget(config.loads("robot: {id: t}\n" + text))  # as goatd run does
     sim = SimulatedTime()
     imu = MemoryImu(rate_hz=100.0, clock=sim.monotonic)
     imu.start()
@@ -416,6 +424,77 @@ def test_a_short_read_outage_keeps_the_hidden_state() -> None:
     rig.run(10, at={2: lambda: rig.bus.fail_next("read", count=3)})
     assert rig.faults()[3:6] == [["motors.read"]] * 3
     assert rig.estimator.resets == 0 and rig.estimator.steps == 7
+
+
+# --- a fast loop rides through a lost reply ------------------------------------------------------------------
+
+FAST = "control: {rate_hz: 200, command_timeout_s: 5.0}\n"
+
+
+def _left(rig: Rig) -> list[float]:
+    return [st["wheels"]["left"] for st in rig.states]
+
+
+def test_a_failing_read_retries_for_at_most_most_of_the_period() -> None:
+    fast = config.loads("robot: {id: t}\n" + FAST)
+    assert fit_read_budget(fast).motors.read_budget_s == pytest.approx(0.004)
+    paper = config.loads("robot: {id: t}\n")
+    assert fit_read_budget(paper) is paper  # the 30 ms default fits a 20 Hz tick
+
+
+def test_at_200_hz_a_slow_read_and_the_busy_tick_after_it_keep_the_last_goals() -> None:
+    rig = _rig(FAST)
+    assert rig.loop.read_timeout_s == pytest.approx(0.004)
+    rig.run(40, at={1: rig.command(0.2), 30: lambda: rig.bus.slow_next("read", 0.008)})
+    faults = rig.faults()
+    # Tick 31's read takes 8 ms: abandoned at 4 ms, and tick 32 finds the bus still busy with it.
+    assert faults[31] == ["motors.timeout"] and faults[32] == ["motors.busy"]
+    assert faults[:31] == [[]] * 31 and faults[33:] == [[]] * 7  # no write gap after 15 ms: no restart
+    left = _left(rig)
+    assert left[30] > 0.1 and left[31] == left[32] == left[30] and left[33] > left[30]
+    assert len(_wheels(rig)) == 38  # none queued behind the stuck read
+    assert all(w[0] > 0.1 for w in _wheels(rig)[30:])
+
+
+@pytest.mark.parametrize(("grace", "ridden"), [("", 2), ("read_grace_s: 0.0, ", 0)])
+def test_at_200_hz_reads_failing_past_read_grace_s_hold_the_wheels(grace: str, ridden: int) -> None:
+    rig = _rig(f"control: {{{grace}rate_hz: 200, command_timeout_s: 5.0}}\n")
+    rig.run(40, at={1: rig.command(0.2), 30: lambda: rig.bus.fail_next("read", count=4)})
+    assert rig.faults()[31:35] == [["motors.read"]] * 4
+    left = _left(rig)
+    cruise = left[30]
+    assert cruise > 0.1 and left[31 : 31 + ridden] == [cruise] * ridden  # 5 and 10 ms after the last reading
+    assert left[31 + ridden : 35] == [0.0] * (4 - ridden)  # 15 ms: held
+    assert [w[0] for w in _wheels(rig)[31:35]] == left[31:35]  # each failed read left the bus free to write
+
+
+def test_at_200_hz_a_lost_bus_holds_the_wheels_at_once() -> None:
+    rig = _rig(FAST)
+    rig.run(34, at={1: rig.command(0.2), 30: rig.bus.unplug})
+    assert rig.faults()[31] == ["motors.lost"] and rig.states[31]["wheels"]["left"] == 0.0
+    assert rig.states[30]["wheels"]["left"] > 0.1
+
+
+def test_read_ahead_s_starts_each_read_before_its_deadline_and_the_tick_takes_its_sample() -> None:
+    rig = _rig("daemon: {read_ahead_s: 0.004}\n")
+    rig.run(10, at={4: lambda: rig.bus.slow_next("read", 0.01)})
+    reads = [c.t_s for c in rig.bus.calls if c.op == "read"][1:]  # bring-up's first read excluded
+    assert reads == pytest.approx([_tick_s(0)] + [_tick_s(k) - 0.004 for k in range(1, 10)])  # the first at once
+    assert rig.watchdog.calls == pytest.approx([_tick_s(k) for k in range(10)])  # the ticks stay on the grid
+    timing = [st["timing"] for st in rig.states[1:]]  # each state carries the previous tick's
+    # Tick 5's read took 10 ms from 4 ms before its deadline: the tick waited the last 6 ms of it.
+    assert [t["bus"] for t in timing] == pytest.approx([0.0] * 5 + [0.006] + [0.0] * 3, abs=1e-9)
+    assert timing[5]["read"] == pytest.approx(0.01) and timing[4]["read"] == pytest.approx(0.0, abs=1e-9)
+    assert rig.faults() == [[]] * 10 and len(_wheels(rig)) == 10
+
+
+@pytest.mark.parametrize(("ahead", "overruns"), [(0.0, 1), (0.002, 0)])
+def test_a_read_started_ahead_takes_a_slow_reply_in_the_idle_end_of_the_period(ahead: float, overruns: int) -> None:
+    rig = _rig(f"control: {{rate_hz: 200}}\ndaemon: {{read_ahead_s: {ahead}}}\n")
+    rig.estimator.costs = dict.fromkeys(range(30), 0.002)  # 2 ms of the 5 ms period in every step
+    rig.run(20, at={10: lambda: rig.bus.slow_next("read", 0.0035)})  # tick 11's read
+    assert rig.loop.stats.overruns == overruns  # 3.5 + 2 ms from the deadline, or 1.5 + 2 with the read ahead
+    assert rig.faults() == [[]] * 20
 
 
 def test_a_failed_write_is_counted_and_the_winch_goal_written_again() -> None:

@@ -95,7 +95,8 @@ class MotorsSettings:
         unit="s",
         doc=(
             "longest a failing read of all motors may take, retries, fallback and diagnosis included (a step "
-            "starts only if it fits); 30 ms allows one retry inside a 20 Hz tick; use about 8 ms at 100 Hz"
+            "starts only if it fits); 30 ms allows one retry inside a 20 Hz tick; goatd run caps it at 0.8 of its "
+            "control period (8 ms at 100 Hz, 4 ms at 200 Hz)"
         ),
         gt=0.0,
         le=1.0,

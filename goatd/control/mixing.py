@@ -311,6 +311,11 @@ class WheelMixer:
         left, right, saturated = limit_speed(*mix(u_lin_m_s, u_yaw_rad_s, width_m), self.speed_limit_m_s)
         return self._command(left, right, dt_s, saturated)
 
+    def hold_last(self) -> WheelCommand:
+        """The last command again, unchanged (a tick without a reading that rides through on the last goals)."""
+        left, right = self._ramp.values
+        return WheelCommand(left, right, to_wheels(left, right), False, False)
+
     def ramp_to_zero(self, dt_s: float) -> WheelCommand:
         """One tick of stopping (command timeout, stale IMU, shutdown): the wheels decelerate at the acceleration
         limit, together, until they stand. Bypasses the PID: a stopping robot should not be steered by it."""

@@ -231,6 +231,17 @@ class ControlSettings:
         gt=0.0,
         le=10.0,
     )
+    read_grace_s: float = setting(
+        0.012,
+        unit="s",
+        doc=(
+            "a motor read that fails or is missed (motors.read, .timeout, .busy) within this long of the last good "
+            "one keeps the wheels on their last goals instead of holding them at zero: a 100-200 Hz loop rides "
+            "through one lost reply, while at 20 Hz every miss holds; 0: every miss holds"
+        ),
+        ge=0.0,
+        le=0.1,
+    )
     morph_rate_m_s: float = setting(
         0.05,
         unit="m/s",

@@ -64,6 +64,17 @@ class DaemonSettings:
             "every tick; README, Benchmarks)"
         ),
     )
+    read_ahead_s: float = setting(
+        0.0,
+        unit="s",
+        doc=(
+            "start each tick's motor read this long before its deadline (at most half the period), so that the "
+            "sample waits for the tick rather than the tick for the sample, and a slow reply uses the idle end of "
+            "the period; 0: read at the deadline (about the read's median, 0.0015 at 200 Hz on 4 Mbit/s)"
+        ),
+        ge=0.0,
+        le=0.05,
+    )
     estimator_gap_s: float = setting(
         0.25,
         unit="s",

@@ -37,7 +37,7 @@ from goatd.daemon.config import Config
 from goatd.daemon.controller import Controller
 from goatd.daemon.process import ProcessMonitor
 from goatd.daemon.realtime import enter_realtime
-from goatd.daemon.scheduler import TickLoop, motor_names
+from goatd.daemon.scheduler import TickLoop, fit_read_budget, motor_names
 from goatd.daemon.telemetry import Telemetry
 from goatd.sdnotify import SdNotifier
 from goatd.zenoh_session import ZenohSettings, listens_beyond_loopback, open_session
@@ -71,7 +71,7 @@ def run(
         cfg = dataclasses.replace(cfg, motors=dataclasses.replace(cfg.motors, port=motor_port))
     if imu_port is not None:
         cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, port=imu_port))
-    return asyncio.run(_main(cfg, bus_factory, imu_factory))
+    return asyncio.run(_main(fit_read_budget(cfg), bus_factory, imu_factory))
 
 
 async def _main(cfg: Config, bus_factory: BusFactory, imu_factory: ImuFactory) -> int:

@@ -15,7 +15,10 @@ samples. Per tick::
     winches       the morph target through a RateLimiter
 
 "Stop" ramps the wheels to zero at the acceleration limit (the robot is fine, its inputs are not); "hold" puts
-them at zero at once (the bus or a motor is faulted, so a ramp could not be trusted to arrive). Both, and every
+them at zero at once (the bus or a motor is faulted, so a ramp could not be trusted to arrive). "Ride through" keeps
+the last goals on a tick without a reading when the last good one is at most ``control.read_grace_s`` old: in a
+100-200 Hz loop one lost reply costs a tick or two, and holding for it would restart the ramp from zero, while
+the motors keep their last goals anyway until a write or their Bus Watchdog says otherwise. Both, and every
 estimator reset, clear the PID's memory and the held heading (``VelocityPid.reset``). "Resume" follows a gap in
 the wheel writes (a stalled process, a bus lost and reopened, writes skipped behind a stuck read): the motors'
 Bus Watchdog may have zeroed the wheels meanwhile, so the ramp restarts from the speeds the motors report and
@@ -123,6 +126,8 @@ class Controller:
         self.fault_counts: Counter[str] = Counter()
         self._reset_requested = False
         self._last_step_s: float | None = None
+        self._last_reading_s: float | None = None
+        """When the last good motor reading arrived (monotonic s): the read grace counts from it."""
         self._last_outputs: npt.NDArray[np.float64] | None = None
 
     # --- commands (called on the loop thread) ---------------------------------------------------------------
@@ -220,10 +225,13 @@ class Controller:
             if imu_age_s > c.imu_stop_s:
                 faults.append("imu.stop")
                 stop = True
+        ride = False  # no reading, but the last one is recent: the wheels keep their goals
         if motors is None:
             faults.append(motor_fault or "motors.read")
-            hold = True
+            ride = self._rides_through(motor_fault, now_s)
+            hold = not ride
         else:
+            self._last_reading_s = now_s
             for motor_id, names in motors.hardware_errors:
                 faults.append(f"motors.hardware.{self.motor_names.get(motor_id, motor_id)}:{'+'.join(names)}")
                 hold = True
@@ -283,6 +291,8 @@ class Controller:
             if stop:
                 self.pid.reset()
                 command = self.mixer.ramp_to_zero(dt_s)
+            elif ride:
+                command = self.mixer.hold_last()
             else:
                 correction = self.pid.update(
                     self.cmd_lin_m_s, self.cmd_yaw_rad_s, est_lin, est_yaw, dt_s, est_side_m_s=estimate.side_m_s
@@ -327,6 +337,13 @@ class Controller:
         )
         self.seq += 1
         return TickOutput(wheels, winches, state, record, policy_s)
+
+    def _rides_through(self, motor_fault: str | None, now_s: float) -> bool:
+        """A tick without a reading keeps the last goals: a read that failed, timed out or found the bus busy (not a
+        bus that is gone) within ``control.read_grace_s`` of the last good reading."""
+        if motor_fault == "motors.lost" or self._last_reading_s is None:
+            return False
+        return now_s - self._last_reading_s <= self.control.read_grace_s
 
     def winch_write_failed(self) -> None:
         """The last winch goal may not have reached the motors: write it again next tick."""

@@ -8,10 +8,13 @@ the systemd watchdog; ``diag`` once a second.
 
 The motor bus is synchronous, so every bus call runs on one worker thread: the bus is not thread-safe, and one
 thread keeps the read, the write and the occasional health query in order. The loop waits for the read at most
-``read_timeout_s`` and never for a write. A read (or health query) still running at the next tick is not queued
-behind: that tick has no reading (``motors.busy``), and no goals are queued behind a stuck read either (the
-motors' Bus Watchdog stops the wheels if the bus stays silent). Motor health (temperature, voltage, hardware
-error) is read one motor per slot, round robin, behind a tick's write.
+``read_timeout_s`` from its start and never for a write. With ``daemon.read_ahead_s`` the read starts that long
+before the tick's deadline (the loop wakes for it, submits it and sleeps on), so a read of its usual length is
+waiting when the tick starts and a slow one eats the idle end of the period before it rather than the tick. A
+read (or health query) still running at the next tick is not queued behind: that tick has no reading
+(``motors.busy``), and no goals are queued behind a stuck read either (the motors' Bus Watchdog stops the wheels
+if the bus stays silent). Motor health (temperature, voltage, hardware error) is read one motor per slot, round
+robin, behind a tick's write.
 
 A device that is gone (its port vanished: a read raising PortError; the IMU driver's ``lost_since_s``) is a
 fault, not an end: the wheels are held (no goals written to a bus that is gone), the bus is reopened on the bus
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import dataclasses
 import logging
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -43,6 +47,7 @@ from drivers.interfaces import Imu, MotorBus, MotorHealth, MotorSample
 from goatd.base.layout import WHEELS, WINCHES
 from goatd.daemon import DaemonError
 from goatd.daemon.clock import Clock, SystemClock
+from goatd.daemon.config import Config
 from goatd.daemon.controller import ZERO_WHEELS, Controller
 from goatd.daemon.messages import diag_message
 from goatd.daemon.reconnect import Reconnect
@@ -58,6 +63,9 @@ single-motor transactions behind one tick's write, which leave the bus free befo
 DIAG_INTERVAL_S = 1.0
 SHUTDOWN_TIMEOUT_S = 2.0
 """How long teardown waits for the bus thread to zero the wheels and release the port."""
+READ_WAIT_FRACTION = 0.8
+"""The most of a period the loop waits for a read, and the most a failing read may spend retrying: the tick still
+has its work to do, and past the period the next tick's fresh read is worth more than a retry of this one."""
 
 
 class Watchdog(Protocol):
@@ -176,9 +184,16 @@ class TickLoop:
         motors = controller.cfg.motors
         # The driver's own retries fit in read_budget_s; past that (plus the wire) the loop stops waiting so that
         # a hung port cannot eat the tick. Never more than most of the period: the tick still has work to do.
-        self.read_timeout_s = min(motors.read_budget_s + 0.005, 0.8 * self.period_s)
+        self.read_timeout_s = min(motors.read_budget_s + 0.005, READ_WAIT_FRACTION * self.period_s)
+        self.read_ahead_s = min(controller.cfg.daemon.read_ahead_s, 0.5 * self.period_s)
+        """How long before its deadline each tick's read starts (daemon.read_ahead_s, at most half the period)."""
         self.stats = LoopStats()
         self._read_job: concurrent.futures.Future[MotorSample] | None = None
+        self._read_started_s = -math.inf
+        self._read_ended_s = -math.inf
+        """When the latest read started and ended (monotonic s; the end stamped on the bus thread, one float)."""
+        self._read_ahead: concurrent.futures.Future[MotorSample] | None = None
+        """The read started ahead of the coming tick, until that tick takes it."""
         self._write_job: concurrent.futures.Future[None] | None = None
         self._health: dict[int, MotorHealth] = {}
         self._health_job: concurrent.futures.Future[tuple[MotorHealth, ...]] | None = None
@@ -195,7 +210,7 @@ class TickLoop:
         self.bus_link = Reconnect(give_up_s=self.device_lost_exit_s)
         self._reopen_job: concurrent.futures.Future[None] | None = None
         self._imu_lost_logged = False
-        self._last_timing: dict[str, float] | None = None
+        self._last_timing: dict[str, float | None] | None = None
         """The previous tick's stages (s), sent in this tick's state: a tick's own publishing is timed after it."""
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -209,6 +224,11 @@ class TickLoop:
         try:
             while not stop.is_set():
                 deadline = t0 + k * self.period_s
+                if self.read_ahead_s > 0.0:
+                    await clock.sleep_until(deadline - self.read_ahead_s, stopped)
+                    if stop.is_set():
+                        break
+                    self._start_read_ahead()
                 await clock.sleep_until(deadline, stopped)
                 if stop.is_set():
                     break
@@ -244,6 +264,7 @@ class TickLoop:
         sample, fault = await self._read(start)
         t_read = clock.monotonic()
         stats.bus_s.add(t_read - start)
+        read_s = self._read_ended_s - self._read_started_s if sample is not None else None
         imu_sample = self.imu.latest()
         age = math.inf if imu_sample is None else clock.monotonic() - imu_sample.t_s
         write_gap_s = 0.0 if self._write_ok_s is None else start - self._write_ok_s
@@ -275,6 +296,7 @@ class TickLoop:
             "seq": out.state["seq"],
             "lateness": lateness_s,
             "bus": t_read - start,
+            "read": read_s,
             "policy": out.policy_s,
             "control": t_control - t_read - out.policy_s,
             "publish": t_end - t_control,
@@ -303,15 +325,32 @@ class TickLoop:
             )
         return True
 
+    def _start_read_ahead(self) -> None:
+        """Submit the coming tick's read now, if the bus is there and free (else the tick tries as usual)."""
+        if not self.bus_link.lost and not self._busy():
+            self._read_ahead = self._submit_read()
+
+    def _submit_read(self) -> concurrent.futures.Future[MotorSample]:
+        self._read_started_s = self.clock.monotonic()
+        self._read_job = self.worker.submit(self.bus.read)
+        self._read_job.add_done_callback(self._read_done)
+        return self._read_job
+
+    def _read_done(self, job: concurrent.futures.Future[MotorSample]) -> None:
+        del job
+        self._read_ended_s = self.clock.monotonic()
+
     async def _read(self, now_s: float) -> tuple[MotorSample | None, str | None]:
-        if self.bus_link.lost and not self._reopen(now_s):
-            return None, "motors.lost"
-        if self._busy():
-            self.stats.bus_busy += 1
-            return None, "motors.busy"
-        job = self.worker.submit(self.bus.read)
-        self._read_job = job
-        if not await self.clock.wait(job, self.read_timeout_s):
+        job, self._read_ahead = self._read_ahead, None
+        if job is None:
+            if self.bus_link.lost and not self._reopen(now_s):
+                return None, "motors.lost"
+            if self._busy():
+                self.stats.bus_busy += 1
+                return None, "motors.busy"
+            job = self._submit_read()
+        left_s = max(0.0, self.read_timeout_s - (now_s - self._read_started_s))
+        if not job.done() and not await self.clock.wait(job, left_s):
             self.stats.read_timeouts += 1
             return None, "motors.timeout"
         exc = job.exception()
@@ -487,6 +526,23 @@ class TickLoop:
             sd_notify=(self.notifier.sent, self.notifier.failures),
             extra=self.extra_diag(),
         )
+
+
+def fit_read_budget(cfg: Config) -> Config:
+    """``cfg`` with ``motors.read_budget_s`` at most :data:`READ_WAIT_FRACTION` of the control period (4 ms at
+    200 Hz): a driver retrying past the loop's wait would keep the bus busy for the next ticks, each of them then
+    without a reading. The 30 ms default fits a 20 Hz tick as it is."""
+    cap_s = READ_WAIT_FRACTION * cfg.control.period_s
+    if cfg.motors.read_budget_s <= cap_s:
+        return cfg
+    log.info(
+        "motors.read_budget_s %g s is longer than %g of the %g s period: a failing read gets %.4f s",
+        cfg.motors.read_budget_s,
+        READ_WAIT_FRACTION,
+        cfg.control.period_s,
+        cap_s,
+    )
+    return dataclasses.replace(cfg, motors=dataclasses.replace(cfg.motors, read_budget_s=cap_s))
 
 
 def motor_names(bus: MotorBus) -> dict[int, str]:
