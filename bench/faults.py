@@ -9,9 +9,10 @@ signal to the daemon, or something the operator does. It is cleared after its ``
 * **survived**: the daemon still running at the end, or (for a device gone for good) exited with status 1 and
   the reason on stderr, which is what makes systemd restart it;
 * **stop**: the time from the injection until every wheel's goal *at the emulated motors* is zero (polled on
-  ``sim/motors``, the motors' own registers, every ``POLL_S``). For a fault that must stop the wheels the budget
-  is ``STOP_TARGET_S`` (100 ms), plus the command or IMU timeout and the ramp where the stop is by design a ramp
-  after a timeout; for the others the goals must not drop at all;
+  ``sim/motors``, the motors' own registers, every ``POLL_S``, and timed to the arrival of the packet that zeroed
+  the last of them, or to the Bus Watchdog's trip, which the emulator stamps). For a fault that must stop the
+  wheels the budget is ``STOP_TARGET_S`` (100 ms), plus the command or IMU timeout and the ramp where the stop is
+  by design a ramp after a timeout; for the others the goals must not drop at all;
 * **resume**: the time from clearing the fault until the wheels' goals are back at 80 % of their speed before it
   (target ``RESUME_TARGET_S``, 1 s, the ramp included);
 * **reported**: the fault names ``state`` carried meanwhile, and the diag counters that moved;
@@ -96,6 +97,8 @@ class GoalWatch:
     robot: str
     wheel_ids: tuple[int, ...]
     samples: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)
+    changed_s: dict[float, float] = field(default_factory=dict)
+    """Per sample (by its time), when the last of its wheel goals changed at the emulated motors (monotonic s)."""
     _stop: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -116,8 +119,11 @@ class GoalWatch:
                     continue
                 motors = json.loads(reply.ok.payload.to_string())
                 goals = tuple(int(motors[str(i)]["goal_velocity"]) for i in self.wheel_ids)
+                changed = max(float(motors[str(i)]["goal_velocity_since_s"]) for i in self.wheel_ids)
                 with self._lock:
-                    self.samples.append((time.monotonic(), goals))
+                    now = time.monotonic()
+                    self.samples.append((now, goals))
+                    self.changed_s[now] = changed
             self._stop.wait(max(0.0, POLL_S - (time.monotonic() - started)))
 
     def close(self) -> None:
@@ -137,8 +143,9 @@ class GoalWatch:
         return sum(sum(abs(v) for v in g) / len(g) for _, g in window) / len(window)
 
     def stopped_until(self, t0: float, t1: float) -> float | None:
-        """Seconds from ``t0`` to the start of the stretch of all-zero goals that lasts until ``t1``; None when the
-        last sample before ``t1`` is not all zero (a zero goal that came back earlier is no stop)."""
+        """Seconds from ``t0`` to the start of the stretch of all-zero goals that lasts until ``t1`` (when the last
+        wheel's goal went to zero at the motors, not when a poll saw it); None when the last sample before ``t1`` is
+        not all zero (a zero goal that came back earlier is no stop)."""
         window = self.between(t0, t1)
         if not window or any(window[-1][1]):
             return None
@@ -147,7 +154,9 @@ class GoalWatch:
             if any(goals):
                 break
             start = t
-        return start - t0
+        with self._lock:
+            changed = self.changed_s.get(start, start)
+        return max(t0, min(start, changed)) - t0
 
     def first(self, t0: float, predicate: Callable[[tuple[int, ...]], bool], t1: float = float("inf")) -> float | None:
         """Seconds from ``t0`` to the first sample after it that satisfies ``predicate`` (before ``t1``)."""

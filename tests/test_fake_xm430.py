@@ -364,6 +364,28 @@ def test_bus_watchdog_trips_and_locks_goals(sdk: Sdk, bus: FakeXM430Bus) -> None
     assert ph.write4ByteTxRx(port, 11, addr("goal_velocity"), 50) == (0, 0)
 
 
+def test_the_emulator_stamps_when_a_goal_velocity_changed_by_a_packet_or_the_bus_watchdog(
+    sdk: Sdk, bus: FakeXM430Bus
+) -> None:
+    ph, port = sdk.ph, sdk.port
+    torque_on_velocity_mode(sdk, 11)
+    before = time.monotonic()
+    assert ph.write4ByteTxRx(port, 11, addr("goal_velocity"), 100) == (0, 0)
+    written = bus.goal_velocity_since_s(11)
+    assert before <= written <= time.monotonic()  # the packet's arrival, on the clock every process shares
+    assert ph.write4ByteTxRx(port, 11, addr("goal_velocity"), 100) == (0, 0)  # the same value: no change
+    assert ph.write4ByteTxRx(port, 12, addr("goal_velocity"), 0) == (0, 0)
+    assert bus.goal_velocity_since_s(11) == written
+    assert ph.write1ByteTxRx(port, 11, addr("bus_watchdog"), 2) == (0, 0)  # 40 ms
+    fed = time.monotonic()
+    time.sleep(0.15)
+    assert bus.register(11, "goal_velocity") == 0
+    # The trip's own deadline, 40 ms after the last packet, not when this thread looked.
+    assert fed - 0.01 <= bus.goal_velocity_since_s(11) - 0.04 <= fed
+    with pytest.raises(KeyError):
+        bus.goal_velocity_since_s(99)
+
+
 def test_old_firmware_ignores_fast_sync_read(sdk: Sdk, bus: FakeXM430Bus) -> None:
     group = GroupSyncRead(sdk.port, sdk.ph, PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE)
     group.addParam(11)

@@ -452,6 +452,7 @@ def test_at_200_hz_a_slow_read_and_the_busy_tick_after_it_keep_the_last_goals() 
     assert faults[:31] == [[]] * 31 and faults[33:] == [[]] * 7  # no write gap after 15 ms: no restart
     left = _left(rig)
     assert left[30] > 0.1 and left[31] == left[32] == left[30] and left[33] > left[30]
+    assert rig.states[31]["pid"] == rig.states[32]["pid"] == rig.states[30]["pid"]  # the decision still in force
     assert len(_wheels(rig)) == 38  # none queued behind the stuck read
     assert all(w[0] > 0.1 for w in _wheels(rig)[30:])
 

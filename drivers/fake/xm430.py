@@ -82,6 +82,10 @@ _READS: Final = frozenset(
 )
 
 
+_GOAL_QUIET: Final = _READS | {Instruction.PING}
+"""Instructions that never change a goal: no need to look for one that did."""
+
+
 @dataclass(frozen=True, slots=True)
 class _Reply:
     delay_s: float
@@ -125,6 +129,9 @@ class FakeXM430Bus(EmulatedDevice):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_instruction_s = time.monotonic()
+        self._goal_since_s = dict.fromkeys(self._motors, self._last_instruction_s)
+        """Per motor, when its Goal Velocity last changed value (monotonic s): the packet's arrival, or the Bus
+        Watchdog's trip. Lets a bench time a stop to the packet rather than to its own polling."""
         self._handlers: dict[int, Callable[[Packet], list[_Reply]]] = {
             Instruction.PING: self._ping,
             Instruction.READ: self._read,
@@ -168,6 +175,12 @@ class FakeXM430Bus(EmulatedDevice):
         with self._lock:
             self._advance(time.monotonic())
             return self._motor(motor_id).value(name)
+
+    def goal_velocity_since_s(self, motor_id: int) -> float:
+        """When the motor's Goal Velocity last changed value (monotonic s, the clock every process shares)."""
+        with self._lock:
+            self._motor(motor_id)
+            return self._goal_since_s[motor_id]
 
     def set_register(self, motor_id: int, name: str, value: int) -> None:
         """Store a register value, bypassing every access rule."""
@@ -284,7 +297,17 @@ class FakeXM430Bus(EmulatedDevice):
             handler = self._handlers.get(packet.instruction)
             if handler is None:
                 return self._unicast_error(packet, INSTRUCTION_ERROR)
-            return handler(packet)
+            if packet.instruction in _GOAL_QUIET:
+                return handler(packet)
+            before = self._goal_velocities()
+            replies = handler(packet)
+            for motor_id, goal in self._goal_velocities().items():
+                if goal != before[motor_id]:
+                    self._goal_since_s[motor_id] = heard_s
+            return replies
+
+    def _goal_velocities(self) -> dict[int, int]:
+        return {motor_id: motor.value("goal_velocity") for motor_id, motor in self._motors.items()}
 
     def _advance(self, now_s: float, *, physics: bool = True) -> None:
         """Trip the watchdogs due by ``now_s`` (each at its own deadline), then bring physics up to now."""
@@ -298,6 +321,8 @@ class FakeXM430Bus(EmulatedDevice):
                 break
             deadline, motor_id = min(due)
             self._step_plant(deadline)
+            if self._motors[motor_id].value("goal_velocity"):
+                self._goal_since_s[motor_id] = deadline
             self._motors[motor_id].trip_watchdog()
             _log.info("%s: motor %d: bus watchdog tripped", self.path, motor_id)
         if physics:

@@ -11,7 +11,8 @@ commands on ``goat/<robot.id>/cmd/vel`` and ``cmd/morph``, and takes faults as J
 ``goat/<robot.id>/sim/fault``: the scenario ``fault:`` syntax, e.g. ``{"detach_tendon": "left"}``, or a fault of
 the links (bench/sim/link_faults.py), e.g. ``{"motors_silent": true}``, ``{"imu_mute_s": 2}``,
 ``{"hardware_error": {"motor": "wheel.front_left", "error": "overload"}}``. A query on ``goat/<robot.id>/sim/motors``
-answers the emulated motors' goal, torque and hardware-error registers by ID, in motor units. SIGTERM or
+answers the emulated motors' goal, torque and hardware-error registers by ID, in motor units, and when each goal
+velocity last changed (``goal_velocity_since_s``, monotonic s). SIGTERM or
 SIGINT ends it; ``--record-mocap`` then writes the take as a Motive CSV export, and the last stdout line is a
 JSON summary of how well real time was held.
 """
@@ -114,6 +115,7 @@ def _motors_handler(bridge: Any) -> Any:
     def handle(query: Any) -> None:
         motors = {
             str(motor_id): {name: bridge.bus.register(motor_id, name) for name in MOTOR_REGISTERS}
+            | {"goal_velocity_since_s": bridge.bus.goal_velocity_since_s(motor_id)}
             for motor_id in bridge.plant.ids
         }
         query.reply(query.key_expr, json.dumps(motors))

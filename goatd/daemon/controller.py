@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from drivers.interfaces import ImuSample, MotorSample
 from goatd.control import ControlError
-from goatd.control.heading import HEADING_OFF
+from goatd.control.heading import HEADING_OFF, HeadingTerms
 from goatd.control.mixing import RateLimiter, WheelMixer, to_sides
 from goatd.control.pid import LATE_TICK_PERIODS, VelocityPid
 from goatd.control.settings import rim_speed_limit_m_s
@@ -128,6 +128,8 @@ class Controller:
         self._last_step_s: float | None = None
         self._last_reading_s: float | None = None
         """When the last good motor reading arrived (monotonic s): the read grace counts from it."""
+        self._last_decision: tuple[float, float, HeadingTerms] = (0.0, 0.0, HEADING_OFF)
+        """The last tick's PID corrections and heading terms: what a tick that rides through still has in force."""
         self._last_outputs: npt.NDArray[np.float64] | None = None
 
     # --- commands (called on the loop thread) ---------------------------------------------------------------
@@ -292,6 +294,7 @@ class Controller:
                 self.pid.reset()
                 command = self.mixer.ramp_to_zero(dt_s)
             elif ride:
+                pid_lin, pid_yaw, heading = self._last_decision
                 command = self.mixer.hold_last()
             else:
                 correction = self.pid.update(
@@ -303,6 +306,7 @@ class Controller:
             wheels = command.wheels_m_s
             limits = [name for name, on in (("speed", command.saturated), ("accel", command.accel_limited)) if on]
             limited = "+".join(limits) or None
+        self._last_decision = (pid_lin, pid_yaw, heading)
 
         winches: tuple[float, float] | None = None
         if motors is not None:
