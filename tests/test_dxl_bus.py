@@ -546,6 +546,59 @@ def test_tripped_bus_watchdog_is_rearmed(fake: FakeXM430Bus, bus: DynamixelBus) 
     assert bus.counters.watchdog_rearms - rearmed_before == 4
 
 
+# A watchdog of 2 s: the 1.6 s of quiet below makes the goal write look for a tripped one (past 3/4 of it) while
+# none can have tripped, so a goal at zero shows the write itself, never the watchdog.
+LONG_WATCHDOG_S = 2.0
+QUIET_S = 1.6
+
+
+def _await_sync_write(fake: FakeXM430Bus) -> bool:
+    """Whether a Sync Write reached the emulator (within a second): it sends no reply to wait for."""
+    deadline = time.monotonic() + 1.0
+    while fake.counts()["SYNC_WRITE"] < 1:
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def test_a_wheel_that_cannot_be_asked_about_its_watchdog_never_keeps_a_stop_from_the_others(fake: FakeXM430Bus) -> None:
+    with DynamixelBus(settings_for(fake, bus_watchdog_s=LONG_WATCHDOG_S)) as bus:
+        cycle(bus, (0.2, 0.2, 0.2, 0.2))
+        settle(bus)
+        fake.faults.silence(11)  # not yet known to the driver: the watchdog check asks it, and gets no reply
+        time.sleep(QUIET_S)
+        fake.counts.reset()
+        with pytest.raises(MotorNoReply):
+            bus.write_wheels((0.0, 0.0, 0.0, 0.0))
+        assert _await_sync_write(fake)  # the goals went out all the same
+        assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [0, 0, 0, 0]
+
+
+def test_a_wheel_known_to_be_silent_is_not_asked_before_a_goal_write_and_is_checked_once_it_answers(
+    fake: FakeXM430Bus,
+) -> None:
+    with DynamixelBus(settings_for(fake, bus_watchdog_s=LONG_WATCHDOG_S)) as bus:
+        cycle(bus, (0.2, 0.2, 0.2, 0.2))
+        settle(bus)
+        fake.faults.silence(11)
+        with pytest.raises(MotorNoReply):
+            bus.read()  # the diagnosis names motor 11
+        time.sleep(QUIET_S)
+        fake.counts.reset()
+        bus.write_wheels((0.0, 0.0, 0.0, 0.0))
+        assert _await_sync_write(fake)  # a read would not settle it: motor 11 is still silent
+        assert fake.counts()["READ"] == 3  # motors 12-14's watchdogs, not 11's
+        assert [fake.register(i, "goal_velocity") for i in WHEEL_IDS] == [0, 0, 0, 0]
+        fake.set_register(11, "bus_watchdog", -1)  # its watchdog tripped while it was silent
+        fake.faults.silence(11, False)
+        bus.read()  # 11 answers again: its watchdog is checked before the next goal write
+        bus.write_wheels((0.2, 0.2, 0.2, 0.2))
+        settle(bus)
+        assert fake.register(11, "bus_watchdog") == round(LONG_WATCHDOG_S / 0.02)  # re-armed
+        assert fake.register(11, "goal_velocity") == fake.register(12, "goal_velocity") != 0
+
+
 def test_vanished_port_is_a_port_error_without_hanging(fake: FakeXM430Bus, bus: DynamixelBus) -> None:
     cycle(bus)
     fake.faults.disconnect()

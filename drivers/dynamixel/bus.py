@@ -29,7 +29,9 @@ Failure handling, all bounded:
   :class:`~drivers.errors.MotorHardwareError`, and :meth:`~DynamixelBus.check_hardware` raises it on request;
 * a tripped Bus Watchdog (wheels stopped and goal writes refused after a silence on the bus) is looked for after
   3/4 of its period without a transaction that reached every wheel (the per-tick read, the wheel Sync Write), and
-  after :meth:`~DynamixelBus.health` and :meth:`~DynamixelBus.reboot`; it is re-armed before the next goal write;
+  after :meth:`~DynamixelBus.health` and :meth:`~DynamixelBus.reboot`; it is re-armed before the next goal write
+  (a motor known to be silent is skipped until it answers), and a motor that cannot be asked never keeps that
+  write, a stop above all, from the other wheels;
 * a command that is not finite (NaN, inf) is refused with :class:`~drivers.errors.CommandError`; a bad wheel
   command first sets every wheel's goal to zero, so the robot stops rather than keeps the last goal.
 
@@ -202,6 +204,7 @@ class DynamixelBus(MotorBus):
         if self._silent:
             log.info("motors %s answer again", sorted(self._silent))
             self._set_silent(frozenset())
+            self._watchdog_may_have_tripped = True  # theirs may have tripped while they were skipped
         t_s = time.monotonic()
         present = {i: PresentValues.from_block(r.data) for i, r in replies.items()}
         for g in self._winches:
@@ -531,8 +534,15 @@ class DynamixelBus(MotorBus):
     def _send_wheel_goals(self, goals: Sequence[int]) -> None:
         self._note_bus_silence()
         if self._watchdog_may_have_tripped:
-            self._rearm_tripped_watchdogs()
-            self._watchdog_may_have_tripped = False
+            try:
+                # A tripped motor refuses goals until re-armed, so the re-arm comes first where it can.
+                self._rearm_tripped_watchdogs()
+                self._watchdog_may_have_tripped = False
+            except _READ_RETRYABLE:
+                # One wheel that cannot be asked must not keep the goals, a stop above all, from the others:
+                # they go out, and the failure is still raised.
+                self._wheel_writer.write(goals)
+                raise
         self._wheel_writer.write(goals)
 
     def _note_bus_silence(self) -> None:
@@ -547,7 +557,11 @@ class DynamixelBus(MotorBus):
             self._watchdog_may_have_tripped = True
 
     def _rearm_tripped_watchdogs(self) -> None:
+        """Re-arm every wheel whose Bus Watchdog tripped. A motor known to be silent is skipped: asking it would
+        only hold the goal write for its reply timeouts, and it is checked once it answers again (:meth:`read`)."""
         for motor_id in self._wheel_ids:
+            if motor_id in self._silent:
+                continue
             if self._read(motor_id, "bus_watchdog") == -1:
                 log.warning("motor %d (%s): bus watchdog had tripped; re-arming", motor_id, self._names[motor_id])
                 self._write(motor_id, "bus_watchdog", 0)
