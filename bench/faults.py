@@ -207,7 +207,7 @@ class Fault:
     must_stop: bool = True
     by_motor_watchdog: bool = False
     """The daemon cannot reach the motors (its bus is gone, or it is stopped): their own Bus Watchdog stops the
-    wheels, so the floor is motors.bus_watchdog_s, and the budget that plus one poll of the goal watch."""
+    wheels, so the floor and the budget are motors.bus_watchdog_s (the stop is timed to the trip itself)."""
     stop_after_s: float = 0.0
     """A stop by design after a timeout (command_timeout_s, imu_stop_s): its budget is this, plus the ramp from the
     speed before the fault at the acceleration limit, plus STOP_TARGET_S; 0: an immediate stop, STOP_TARGET_S."""
@@ -437,7 +437,7 @@ def run_fault(fault: Fault, tmp: Path) -> Row:
         ramp_s = speed * M_S_PER_UNIT / CONTROL.max_accel_m_s2 if fault.stop_after_s else 0.0
         budget_s = fault.stop_after_s + ramp_s + STOP_TARGET_S
         if fault.by_motor_watchdog:
-            budget_s = MOTORS.bus_watchdog_s + POLL_S
+            budget_s = MOTORS.bus_watchdog_s
         fault.inject(run)
         exit_code: int | None = None
         if fault.exits:

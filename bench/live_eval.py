@@ -388,6 +388,10 @@ def main(argv: list[str]) -> int:
         action="store_true",
         help="step the estimator at its training rate in a faster loop (daemon.estimator_every_tick: false)",
     )
+    parser.add_argument(
+        "--read-grace", type=float, metavar="S", help="control.read_grace_s (default 0.012; 0: hold at once)"
+    )
+    parser.add_argument("--read-ahead", type=float, metavar="S", help="daemon.read_ahead_s (default the shipped 0)")
     parser.add_argument("--out", type=Path, default=Path("reports/live"))
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target is missed or a segment unscored")
     parser.add_argument(
@@ -405,8 +409,9 @@ def main(argv: list[str]) -> int:
         parser.error("--attempts: at least 1")
     if not 1.0 <= args.rate <= 200.0:
         parser.error("--rate: 1..200 Hz, as control.rate_hz")
-    config = link_yaml(args.baud) + f"control: {{rate_hz: {args.rate}}}\n"
-    daemon_section = []
+    grace = "" if args.read_grace is None else f", read_grace_s: {args.read_grace}"
+    config = link_yaml(args.baud) + f"control: {{rate_hz: {args.rate}{grace}}}\n"
+    daemon_section = [] if args.read_ahead is None else [f"read_ahead_s: {args.read_ahead}"]
     if args.estimator is not None:
         daemon_section.append(f"estimator: {jsonsafe.dumps(str(args.estimator.resolve()))}")
     if args.trained_rate:

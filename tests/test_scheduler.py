@@ -455,6 +455,7 @@ def test_at_200_hz_a_slow_read_and_the_busy_tick_after_it_keep_the_last_goals() 
     assert rig.states[31]["pid"] == rig.states[32]["pid"] == rig.states[30]["pid"]  # the decision still in force
     assert len(_wheels(rig)) == 38  # none queued behind the stuck read
     assert all(w[0] > 0.1 for w in _wheels(rig)[30:])
+    assert rig.loop.diag()["bus"]["read_rides"] == 2
 
 
 @pytest.mark.parametrize(("grace", "ridden"), [("", 2), ("read_grace_s: 0.0, ", 0)])
@@ -467,6 +468,7 @@ def test_at_200_hz_reads_failing_past_read_grace_s_hold_the_wheels(grace: str, r
     assert cruise > 0.1 and left[31 : 31 + ridden] == [cruise] * ridden  # 5 and 10 ms after the last reading
     assert left[31 + ridden : 35] == [0.0] * (4 - ridden)  # 15 ms: held
     assert [w[0] for w in _wheels(rig)[31:35]] == left[31:35]  # each failed read left the bus free to write
+    assert rig.loop.diag()["bus"]["read_rides"] == ridden
 
 
 def test_at_200_hz_a_lost_bus_holds_the_wheels_at_once() -> None:

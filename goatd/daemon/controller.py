@@ -128,6 +128,8 @@ class Controller:
         self._last_step_s: float | None = None
         self._last_reading_s: float | None = None
         """When the last good motor reading arrived (monotonic s): the read grace counts from it."""
+        self.read_rides = 0
+        """Ticks without a reading that kept the last goals (``control.read_grace_s``) rather than hold."""
         self._last_decision: tuple[float, float, HeadingTerms] = (0.0, 0.0, HEADING_OFF)
         """The last tick's PID corrections and heading terms: what a tick that rides through still has in force."""
         self._last_outputs: npt.NDArray[np.float64] | None = None
@@ -232,6 +234,8 @@ class Controller:
             faults.append(motor_fault or "motors.read")
             ride = self._rides_through(motor_fault, now_s)
             hold = not ride
+            if ride:
+                self.read_rides += 1
         else:
             self._last_reading_s = now_s
             for motor_id, names in motors.hardware_errors:

@@ -136,6 +136,7 @@ def diag_message(
             "reboots": s.reboots,
             "reboot_failures": s.reboot_failures,
             "write_gaps": s.write_gaps,
+            "read_rides": c.read_rides,
             "lost": dict(bus_lost),
             "last_error": bus_last_error,
             "counters": None if bus_counters is None else dict(bus_counters),

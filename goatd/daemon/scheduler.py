@@ -264,7 +264,9 @@ class TickLoop:
         sample, fault = await self._read(start)
         t_read = clock.monotonic()
         stats.bus_s.add(t_read - start)
-        read_s = self._read_ended_s - self._read_started_s if sample is not None else None
+        # None without a reading, or before its end is stamped (done() turns true before the callbacks run).
+        took_s = self._read_ended_s - self._read_started_s
+        read_s = took_s if sample is not None and took_s >= 0.0 else None
         imu_sample = self.imu.latest()
         age = math.inf if imu_sample is None else clock.monotonic() - imu_sample.t_s
         write_gap_s = 0.0 if self._write_ok_s is None else start - self._write_ok_s
