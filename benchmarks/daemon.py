@@ -9,7 +9,8 @@ bus read, the read itself from its start, estimator step, control, publishing, t
 lateness against its absolute deadline); the figures below are their median and p99 over the measured window,
 from the messages this process received over loopback Zenoh. Overruns are the daemon's own count (``diag``'s
 ``loop.overruns``) over the window. CPU is the daemon process's user + system time over the window, as a share of
-one core. Side by side, in the same window, an empty asyncio absolute-deadline loop at the same rate runs in a
+one core, and the same per thread by the names the daemon gives its own (the loop, ``goatd-bus``, ``goatd-imu``,
+``goatd-monitor``) and zenoh's. Side by side, in the same window, an empty asyncio absolute-deadline loop at the same rate runs in a
 third process: its lateness is this machine's own scheduling noise, and the ratio says how much of the daemon's
 lateness is the daemon's.
 
@@ -51,10 +52,36 @@ MEASURE_S = 20.0
 STAGES = ("bus", "read", "policy", "control", "publish", "tick", "lateness")
 
 
-def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+def _stat_cpu_s(stat: Path) -> float:
+    """User + system seconds from a /proc stat file (a process's or one thread's)."""
+    fields = stat.read_text().rsplit(")", 1)[1].split()
     utime, stime = int(fields[11]), int(fields[12])
     return (utime + stime) / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    return _stat_cpu_s(Path(f"/proc/{pid}/stat"))
+
+
+def threads_cpu_s(pid: int) -> dict[str, float]:
+    """User + system seconds per thread name (the daemon names its own: goatd.base.threadname), threads of one
+    name summed; the main thread, which runs the loop, as "loop"."""
+    by_name: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = "loop" if task.name == str(pid) else (task / "comm").read_text().strip()
+            by_name[name] = by_name.get(name, 0.0) + _stat_cpu_s(task / "stat")
+        except OSError:  # the thread ended meanwhile
+            continue
+    return by_name
+
+
+def _share_by_thread(before: dict[str, float], after: dict[str, float], wall_s: float, shown: int = 6) -> str:
+    """The busiest threads over a window, % of a core each, the rest summed."""
+    shares = sorted(((100.0 * (t - before.get(n, 0.0)) / wall_s, n) for n, t in after.items()), reverse=True)
+    parts = [f"{name} {share:.1f}" for share, name in shares[:shown]]
+    rest = sum(share for share, _ in shares[shown:])
+    return ", ".join(parts + ([f"other {rest:.1f}"] if len(shares) > shown else []))
 
 
 def _empty_loop(rate_hz: float, seconds: float) -> dict[str, float]:
@@ -118,7 +145,7 @@ def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: flo
         time.sleep(WARM_UP_S)
         diag0 = run.messages.all("diag")[-1]
         measuring = True
-        cpu0, wall0 = cpu_s(run.process.pid), time.monotonic()
+        cpu0, threads0, wall0 = cpu_s(run.process.pid), threads_cpu_s(run.process.pid), time.monotonic()
         empty = subprocess.run(
             [sys.executable, "-m", "benchmarks.daemon", "--empty-loop", str(rate_hz), str(seconds)],
             capture_output=True,
@@ -126,7 +153,7 @@ def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: flo
             timeout=seconds + 30.0,
             check=True,
         )
-        cpu1, wall1 = cpu_s(run.process.pid), time.monotonic()
+        cpu1, threads1, wall1 = cpu_s(run.process.pid), threads_cpu_s(run.process.pid), time.monotonic()
         measuring = False
         # The diag after the window: the daemon's own overrun count, every tick included.
         diag1 = run.messages.wait_for("diag", lambda d: d["t"] > diag0["t"] + seconds, timeout_s=5.0)
@@ -149,6 +176,7 @@ def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: flo
     row["overruns"] = diag1["loop"]["overruns"] - diag0["loop"]["overruns"]
     row["empty loop: overruns, max lateness ms"] = f"{baseline['overruns']}, {baseline['max'] * 1e3:.1f}"
     row["CPU % of a core"] = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
+    row["CPU by thread, % of a core"] = _share_by_thread(threads0, threads1, wall1 - wall0)
     return row
 
 

@@ -28,6 +28,7 @@ from drivers.xsens import mtdata2
 from drivers.xsens.messages import ACK, Mid, mid_name
 from drivers.xsens.settings import ImuSettings
 from drivers.xsens.xbus import Frame, XbusParser, build_frame
+from goatd.base.threadname import show_thread_name
 
 _log = logging.getLogger(__name__)
 
@@ -257,6 +258,7 @@ class XsensMti(Imu):
     # --- streaming (reader thread) --------------------------------------------------------------------------
 
     def _read_loop(self) -> None:
+        show_thread_name("goatd-imu")
         port = self._settings.port
         try:
             while not self._stop.is_set():

@@ -20,6 +20,8 @@ import tracemalloc
 from pathlib import Path
 from typing import Any, Final
 
+from goatd.base.threadname import show_thread_name
+
 _PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 _STATM = Path("/proc/self/statm")
 
@@ -84,6 +86,7 @@ class ProcessMonitor:
             self._thread.join(timeout=1.0)
 
     def _run(self) -> None:
+        show_thread_name("goatd-monitor")
         next_trim = time.monotonic() + self.trim_every_s
         while not self._stop.wait(self.sample_every_s):
             if self._trim is not None and time.monotonic() >= next_trim:

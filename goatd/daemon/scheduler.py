@@ -45,6 +45,7 @@ import numpy.typing as npt
 from drivers.errors import DriverError, PortError
 from drivers.interfaces import Imu, MotorBus, MotorHealth, MotorSample
 from goatd.base.layout import WHEELS, WINCHES
+from goatd.base.threadname import show_thread_name
 from goatd.daemon import DaemonError
 from goatd.daemon.clock import Clock, SystemClock
 from goatd.daemon.config import Config
@@ -178,7 +179,9 @@ class TickLoop:
         self.worker = (
             worker
             if worker is not None
-            else concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="goatd-bus")
+            else concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="goatd-bus", initializer=show_thread_name
+            )
         )
         self.period_s = controller.control.period_s
         motors = controller.cfg.motors
