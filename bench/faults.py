@@ -14,7 +14,7 @@ signal to the daemon, or something the operator does. It is cleared after its ``
   wheels the budget is ``STOP_TARGET_S`` (100 ms), plus the command or IMU timeout and the ramp where the stop is
   by design a ramp after a timeout; for the others the goals must not drop at all;
 * **resume**: the time from clearing the fault until the wheels' goals are back at 80 % of their speed before it
-  (target ``RESUME_TARGET_S``, 1 s, the ramp included);
+  (target ``RESUME_TARGET_S``, 1 s, the ramp included), timed to the packet as the stop is;
 * **reported**: the fault names ``state`` carried meanwhile, and the diag counters that moved;
 * **recording**: the ``goatd record`` log read back: nothing dropped, and ``state``'s ``seq`` without a gap.
 
@@ -149,21 +149,30 @@ class GoalWatch:
         window = self.between(t0, t1)
         if not window or any(window[-1][1]):
             return None
-        start = window[-1][0]
+        start, before = window[-1][0], t0
         for t, goals in reversed(window):
             if any(goals):
+                before = t
                 break
             start = t
-        with self._lock:
-            changed = self.changed_s.get(start, start)
-        return max(t0, min(start, changed)) - t0
+        return self._took_effect(start, before) - t0
 
     def first(self, t0: float, predicate: Callable[[tuple[int, ...]], bool], t1: float = float("inf")) -> float | None:
-        """Seconds from ``t0`` to the first sample after it that satisfies ``predicate`` (before ``t1``)."""
+        """Seconds from ``t0`` to the first goals after it that satisfy ``predicate`` (seen before ``t1``), timed to
+        when they took effect at the motors."""
+        before = t0
         for t, goals in self.between(t0, t1):
             if predicate(goals):
-                return t - t0
+                return self._took_effect(t, before) - t0
+            before = t
         return None
+
+    def _took_effect(self, t: float, before: float) -> float:
+        """When the goals the sample at ``t`` read took effect: the emulator's stamp of the last change, within the
+        poll interval that saw it (``before``, ``t``]."""
+        with self._lock:
+            changed = self.changed_s.get(t, t)
+        return min(t, max(before, changed))
 
 
 @dataclass
