@@ -30,8 +30,8 @@ Failure handling, all bounded:
 * a tripped Bus Watchdog (wheels stopped and goal writes refused after a silence on the bus) is looked for after
   3/4 of its period without a transaction that reached every wheel (the per-tick read, the wheel Sync Write), and
   after :meth:`~DynamixelBus.health` and :meth:`~DynamixelBus.reboot`; it is re-armed before the next goal write
-  (a motor known to be silent is skipped until it answers), and a motor that cannot be asked never keeps that
-  write, a stop above all, from the other wheels;
+  (a motor known to be silent is skipped until it answers): the goals go out first, and again to the wheels
+  re-armed, so a motor that cannot be asked never holds a write, a stop above all, back from the others;
 * a command that is not finite (NaN, inf) is refused with :class:`~drivers.errors.CommandError`; a bad wheel
   command first sets every wheel's goal to zero, so the robot stops rather than keeps the last goal.
 
@@ -533,17 +533,14 @@ class DynamixelBus(MotorBus):
 
     def _send_wheel_goals(self, goals: Sequence[int]) -> None:
         self._note_bus_silence()
-        if self._watchdog_may_have_tripped:
-            try:
-                # A tripped motor refuses goals until re-armed, so the re-arm comes first where it can.
-                self._rearm_tripped_watchdogs()
-                self._watchdog_may_have_tripped = False
-            except _READ_RETRYABLE:
-                # One wheel that cannot be asked must not keep the goals, a stop above all, from the others:
-                # they go out, and the failure is still raised.
-                self._wheel_writer.write(goals)
-                raise
+        # The goals first, whatever the watchdogs: every wheel that listens has them at once (a stop above all),
+        # and asking a wheel that does not answer (its reply timeouts, its retries) can no longer hold them back.
         self._wheel_writer.write(goals)
+        if self._watchdog_may_have_tripped:
+            # A tripped wheel refused them (its goals are locked until it is re-armed): once re-armed, again.
+            if self._rearm_tripped_watchdogs():
+                self._wheel_writer.write(goals)
+            self._watchdog_may_have_tripped = False
 
     def _note_bus_silence(self) -> None:
         """Remember when some wheel has gone unaddressed long enough for its watchdog to have tripped.
@@ -556,9 +553,11 @@ class DynamixelBus(MotorBus):
         if silent_s > WATCHDOG_SUSPECT_FRACTION * self.settings.bus_watchdog_s:
             self._watchdog_may_have_tripped = True
 
-    def _rearm_tripped_watchdogs(self) -> None:
-        """Re-arm every wheel whose Bus Watchdog tripped. A motor known to be silent is skipped: asking it would
-        only hold the goal write for its reply timeouts, and it is checked once it answers again (:meth:`read`)."""
+    def _rearm_tripped_watchdogs(self) -> int:
+        """Re-arm every wheel whose Bus Watchdog tripped; how many had. A motor known to be silent is skipped:
+        asking it would only keep the bus busy for its reply timeouts, and it is checked once it answers again
+        (:meth:`read`)."""
+        rearmed = 0
         for motor_id in self._wheel_ids:
             if motor_id in self._silent:
                 continue
@@ -567,6 +566,8 @@ class DynamixelBus(MotorBus):
                 self._write(motor_id, "bus_watchdog", 0)
                 self._write(motor_id, "bus_watchdog", self._watchdog_units)
                 self.counters.watchdog_rearms += 1
+                rearmed += 1
+        return rearmed
 
     def _winch_position(self, motor_id: int) -> int | None:
         """A winch's multi-turn position now, else as the latest sample had it, else None."""
