@@ -10,9 +10,9 @@ lateness against its absolute deadline); the figures below are their median and 
 from the messages this process received over loopback Zenoh. Overruns are the daemon's own count (``diag``'s
 ``loop.overruns``) over the window. CPU is the daemon process's user + system time over the window, as a share of
 one core, and the same per thread by the names the daemon gives its own (the loop, ``goatd-bus``, ``goatd-imu``,
-``goatd-monitor``) and zenoh's. Side by side, in the same window, an empty asyncio absolute-deadline loop at the same rate runs in a
-third process: its lateness is this machine's own scheduling noise, and the ratio says how much of the daemon's
-lateness is the daemon's.
+``goatd-monitor``) and zenoh's. Side by side, in the same window, an empty asyncio absolute-deadline loop at the
+same rate runs in a third process: its lateness is this machine's own scheduling noise, and the ratio says how
+much of the daemon's lateness is the daemon's.
 
 ``python -m benchmarks.daemon --hold SECONDS --rate HZ --baud BIT_S [--read-ahead S] [--priority N]`` measures one
 setup for as long as asked (the README's 10-minute hold at 200 Hz).
