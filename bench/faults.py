@@ -43,6 +43,9 @@ from typing import Any
 
 import zenoh
 
+# The live evaluation's wider reply margins: here the simulator, both emulators, the daemon, the recorder and this
+# process share 2 cores, and the default 4 ms margin is for a robot whose only load is goatd.
+from bench.live_eval import LINK_YAML
 from bench.sim.rig import (
     COMMAND_PERIOD_S,
     Daemon,
@@ -77,10 +80,6 @@ stop the wheels counts as an interruption."""
 AFTER_CLEAR_S = 3.0
 """How long after clearing a fault the run waits for the wheels to resume."""
 REPORT_DIR = Path("reports/faults")
-LINK_YAML = "motors: {reply_margin_s: 0.015, read_budget_s: 0.045}\n"
-"""The live evaluation's wider reply margins (bench/live_eval.py): here the simulator, both emulators, the daemon,
-the recorder and this process share 2 cores, and the default 4 ms margin is for a robot whose only load is
-goatd."""
 FUZZ_PER_KEY = 1000
 FLOOD_MESSAGES = 20000
 CONTROL = config.loads("robot: {id: x}\n").control

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.faults import LINK_YAML
+from bench.live_eval import LINK_YAML
 from bench.sim.rig import Daemon, Operator, RigError, daemon, loopback_keys, operator_session, simulator
 from goatd.base import jsonsafe
 from goatd.zenoh_session import key

@@ -18,8 +18,8 @@ samples. Per tick::
 them at zero at once (the bus or a motor is faulted, so a ramp could not be trusted to arrive). "Ride through" keeps
 the last goals on a tick without a reading when the last good one is at most ``control.read_grace_s`` old: in a
 100-200 Hz loop one lost reply costs a tick or two, and holding for it would restart the ramp from zero, while
-the motors keep their last goals anyway until a write or their Bus Watchdog says otherwise. Both, and every
-estimator reset, clear the PID's memory and the held heading (``VelocityPid.reset``). "Resume" follows a gap in
+the motors keep their last goals anyway until a write or their Bus Watchdog says otherwise. Stop and hold, and
+every estimator reset, clear the PID's memory and the held heading (``VelocityPid.reset``). "Resume" follows a gap in
 the wheel writes (a stalled process, a bus lost and reopened, writes skipped behind a stuck read): the motors'
 Bus Watchdog may have zeroed the wheels meanwhile, so the ramp restarts from the speeds the motors report and
 climbs back under the acceleration limit, never from the goal written before the gap. Commands arrive
