@@ -34,10 +34,12 @@ test: lint typecheck
 test-long: $(STAMP)
 	GOATD_STABILITY_S=600 $(BIN)/python -m pytest -q -m long -n auto
 
-# The fault matrix: every fault injected into goatd run on goatd sim, a fresh pair per fault (about 5 minutes);
-# reports/faults/ and the README's table. --strict: exit 1 on a missed row.
+# The fault matrix: every fault injected into goatd run on goatd sim, a fresh pair per fault (about 4 minutes a
+# round); reports/faults/ and the README's table. FAULT_RUNS=3: three rounds, each cell with its spread.
+# --strict: exit 1 on a missed row.
+FAULT_RUNS ?= 1
 faults: $(STAMP)
-	$(BIN)/python -m bench.faults
+	$(BIN)/python -m bench.faults --runs $(FAULT_RUNS)
 
 # One hour at 100 Hz with a fault every few seconds: memory growth, overruns, recovery (reports/soak/).
 soak: $(STAMP)

@@ -145,26 +145,36 @@ class GoalWatch:
         """Seconds from ``t0`` to the start of the stretch of all-zero goals that lasts until ``t1`` (when the last
         wheel's goal went to zero at the motors, not when a poll saw it); None when the last sample before ``t1`` is
         not all zero (a zero goal that came back earlier is no stop)."""
+        return self.final_stretch(t0, t1, lambda goals: not any(goals))
+
+    def final_stretch(self, t0: float, t1: float, predicate: Callable[[tuple[int, ...]], bool]) -> float | None:
+        """Seconds from ``t0`` to the start of the last stretch of goals satisfying ``predicate`` that lasts until
+        ``t1``, timed to when its first goals took effect; None when the last sample before ``t1`` fails it."""
         window = self.between(t0, t1)
-        if not window or any(window[-1][1]):
+        if not window or not predicate(window[-1][1]):
             return None
         start, before = window[-1][0], t0
         for t, goals in reversed(window):
-            if any(goals):
+            if not predicate(goals):
                 before = t
                 break
             start = t
         return self._took_effect(start, before) - t0
 
-    def first(self, t0: float, predicate: Callable[[tuple[int, ...]], bool], t1: float = float("inf")) -> float | None:
-        """Seconds from ``t0`` to the first goals after it that satisfy ``predicate`` (seen before ``t1``), timed to
-        when they took effect at the motors."""
-        before = t0
+    def interruptions(self, t0: float, t1: float, predicate: Callable[[tuple[int, ...]], bool]) -> list[list[float]]:
+        """The stretches between ``t0`` and ``t1`` whose goals fail ``predicate``, as [start, end] seconds from
+        ``t0`` at the polls that saw them begin and end (an end of ``t1 - t0``: still failing at ``t1``)."""
+        out: list[list[float]] = []
+        began: float | None = None
         for t, goals in self.between(t0, t1):
-            if predicate(goals):
-                return self._took_effect(t, before) - t0
-            before = t
-        return None
+            if not predicate(goals) and began is None:
+                began = t
+            elif predicate(goals) and began is not None:
+                out.append([began - t0, t - t0])
+                began = None
+        if began is not None:
+            out.append([began - t0, t1 - t0])
+        return out
 
     def _took_effect(self, t: float, before: float) -> float:
         """When the goals the sample at ``t`` read took effect: the emulator's stamp of the last change, within the
@@ -237,6 +247,9 @@ class Row:
     stop_budget_s: float | None
     interrupted: bool | None
     resume_s: float | None
+    interruptions_s: list[list[float]]
+    """Each stretch with the wheels' goals below MOVING_FRACTION of their speed before the fault, as [start, end] s
+    after the injection (at the polls that saw it)."""
     reported: list[str]
     counters: dict[str, Any]
     recording: str
@@ -472,15 +485,15 @@ def run_fault(fault: Fault, tmp: Path) -> Row:
             # The mean: a steering correction that slows one side is not an interruption.
             return sum(abs(v) for v in goals) / len(goals) >= MOVING_FRACTION * speed
 
-        dip = run.watch.first(t_inject, lambda g: not moving(g), t_end)
-        interrupted = dip is not None
+        gaps = run.watch.interruptions(t_inject, t_end, moving)
+        interrupted = bool(gaps)
+        # Back at speed for good: a brief return between two holds is not the end of the fault.
         if fault.exits:
             resume = None
         elif fault.must_stop:
-            resume = run.watch.first(t_clear, moving, t_end)
-        elif dip is not None:  # a fault that must not stop them: back how long after the injection
-            back = run.watch.first(t_inject + dip, moving, t_end)
-            resume = None if back is None else dip + back
+            resume = run.watch.final_stretch(t_clear, t_end, moving)
+        elif interrupted:  # a fault that must not stop them: back how long after the injection
+            resume = run.watch.final_stretch(t_inject, t_end, moving)
         else:
             resume = None
         if alive:
@@ -514,6 +527,7 @@ def run_fault(fault: Fault, tmp: Path) -> Row:
         stop_budget_s=budget_s if fault.must_stop else None,
         interrupted=None if fault.must_stop else interrupted,
         resume_s=resume,
+        interruptions_s=[[round(a, 3), round(b, 3)] for a, b in gaps],
         reported=reported,
         counters=counters,
         recording=recording,
@@ -587,60 +601,103 @@ def _ms(value: float | None) -> str:
     return "–" if value is None else f"{value * 1e3:.0f} ms"
 
 
+def _spread_ms(values: Sequence[float | None]) -> str:
+    """One run's figure, or the mean (min–max) of several; a run without the figure is counted apart."""
+    got = [v for v in values if v is not None]
+    if not got:
+        return "–"
+    if len(values) == 1:
+        return _ms(got[0])
+    text = f"{_ms(sum(got) / len(got))} ({min(got) * 1e3:.0f}–{max(got) * 1e3:.0f})"
+    return text + (f", none in {len(values) - len(got)}" if len(got) < len(values) else "")
+
+
+def _count(flags: Sequence[bool], label: str) -> str:
+    return label if len(flags) == 1 else f"{label} {sum(flags)}/{len(flags)}"
+
+
 def report_markdown(rows: Sequence[Row], *, when: str) -> str:
+    """The table, a line per fault; where the matrix ran several times, each cell over its runs."""
+    by_fault: dict[str, list[Row]] = {}
+    for r in rows:
+        by_fault.setdefault(r.fault, []).append(r)
+    runs = max(len(v) for v in by_fault.values()) if by_fault else 0
     lines = [
         "# Fault matrix",
         "",
-        f"`python -m bench.faults` ({when}): a fresh `goatd sim` and `goatd run` per fault, the shipped control "
-        f"settings ({1.0 / CONTROL.period_s:g} Hz), driving at {DRIVE_M_S} m/s, `goatd record` alongside. "
-        "Stop: injection to every wheel goal at the emulated motors zero (target in brackets; – for a fault that "
-        "must not stop them, whose column says whether the goals dipped below 80 %). The stop is the start of the "
-        "zero goals that last until the fault is cleared. Resume: clearing to the goals back at 80 % of their speed "
-        "(target 1 s; for a fault that must not stop them, the injection to back at speed).",
+        f"`python -m bench.faults --runs {runs}` ({when}): a fresh `goatd sim` and `goatd run` per fault and run, the "
+        f"shipped control settings ({1.0 / CONTROL.period_s:g} Hz), driving at {DRIVE_M_S} m/s, `goatd record` "
+        "alongside. Stop: injection to every wheel goal at the emulated motors zero (target in brackets; – for a "
+        "fault that must not stop them, whose column says whether the goals dipped below 80 %). The stop is the "
+        "start of the zero goals that last until the fault is cleared. Resume: clearing to the goals back at 80 % "
+        "of their speed for good (target 1 s; for a fault that must not stop them, the injection to back at speed). "
+        + ("A cell over several runs is the mean (min–max); a count is of the runs." if runs > 1 else ""),
         "",
         "| fault | survived | stop | resume | reported | counters | recording | target |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
-        if r.stop_budget_s is not None:
-            stop = f"{_ms(r.stop_s)} (≤ {_ms(r.stop_budget_s)})"
+    for name, group in by_fault.items():
+        first = group[0]
+        if first.stop_budget_s is not None:
+            stop = f"{_spread_ms([r.stop_s for r in group])} (≤ {_ms(first.stop_budget_s)})"
         else:
-            stop = "held, then back" if r.interrupted else "not interrupted"
-        counters = ", ".join(f"{k} {v}" for k, v in r.counters.items()) or "–"
-        lines.append(
-            f"| {r.fault} | {r.outcome} | {stop} | {_ms(r.resume_s)} | {', '.join(r.reported) or '–'} | "
-            f"{counters} | {r.recording} | {'met' if r.met else 'MISSED'} |"
+            held = [bool(r.interrupted) for r in group]
+            stop = _count(held, "held, then back") if any(held) else "not interrupted"
+        outcomes = sorted({r.outcome for r in group})
+        survived = "; ".join(outcomes) + (
+            "" if len(group) == 1 else f" ({sum(r.survived for r in group)}/{len(group)})"
         )
-    lines += ["", "Notes:"] + [f"- {r.fault}: {r.note}" for r in rows if r.note]
+        reported = sorted({fault for r in group for fault in r.reported})
+        keys = list(dict.fromkeys(k for r in group for k in r.counters))
+        counters = ", ".join(f"{k} {_range([r.counters.get(k, 0) for r in group])}" for k in keys) or "–"
+        recording = first.recording if len(group) == 1 else _count([r.recording_ok for r in group], "complete")
+        met = [r.met for r in group]
+        verdict = ("met" if all(met) else "MISSED") if len(group) == 1 else f"met {sum(met)}/{len(met)}"
+        lines.append(
+            f"| {name} | {survived} | {stop} | {_spread_ms([r.resume_s for r in group])} | "
+            f"{', '.join(reported) or '–'} | {counters} | {recording} | {verdict} |"
+        )
+    lines += ["", "Notes:"] + [f"- {name}: {g[0].note}" for name, g in by_fault.items() if g[0].note]
     return "\n".join(lines) + "\n"
+
+
+def _range(values: Sequence[Any]) -> str:
+    low, high = min(values), max(values)
+    return f"{low}" if low == high else f"{low}–{high}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.faults", description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", nargs="*", help="run only the faults whose names contain one of these")
+    parser.add_argument("--runs", type=int, default=1, help="run the matrix this many times, a round at a time")
     parser.add_argument("--out", type=Path, default=REPORT_DIR, help=f"report folder (default {REPORT_DIR})")
     parser.add_argument("--strict", action="store_true", help="exit 1 when a row misses its target")
     args = parser.parse_args(argv)
     chosen = [f for f in FAULTS if not args.only or any(o.lower() in f.name.lower() for o in args.only)]
     if not chosen:
         parser.error(f"no fault matches {args.only}; the faults: {[f.name for f in FAULTS]}")
+    if args.runs < 1:
+        parser.error("--runs must be at least 1")
     rows: list[Row] = []
     started = time.monotonic()
-    for fault in chosen:
+    # Round after round rather than a fault's runs back to back: a slow spell of the host spreads over the faults.
+    for run_index, fault in itertools.product(range(args.runs), chosen):
         with tempfile.TemporaryDirectory(prefix="goatd-fault-") as tmp:
             t0 = time.monotonic()
             try:
                 row = run_fault(fault, Path(tmp))
             except RigError as exc:
-                row = Row(fault.name, False, f"rig failed: {str(exc)[:200]}", None, None, None, None, [], {},
+                row = Row(fault.name, False, f"rig failed: {str(exc)[:200]}", None, None, None, None, [], [], {},
                           "–", False, False, fault.note)  # fmt: skip
             rows.append(row)
-            print(f"{fault.name}: {row.outcome}, stop {_ms(row.stop_s)}, resume {_ms(row.resume_s)}, "
-                  f"{'met' if row.met else 'MISSED'} ({time.monotonic() - t0:.0f} s)", flush=True)  # fmt: skip
+            print(f"[{run_index + 1}/{args.runs}] {fault.name}: {row.outcome}, stop {_ms(row.stop_s)}, "
+                  f"resume {_ms(row.resume_s)}, {'met' if row.met else 'MISSED'} ({time.monotonic() - t0:.0f} s)",
+                  flush=True)  # fmt: skip
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()) + f", {time.monotonic() - started:.0f} s"
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "faults.md").write_text(report_markdown(rows, when=when))
-    (args.out / "faults.json").write_text(jsonsafe.dumps([asdict(r) for r in rows], indent=2) + "\n")
+    runs = [{"run": i // len(chosen) + 1, **asdict(r)} for i, r in enumerate(rows)]
+    (args.out / "faults.json").write_text(jsonsafe.dumps(runs, indent=2) + "\n")
     print(f"wrote {args.out / 'faults.md'}")
     return 1 if args.strict and not all(r.met for r in rows) else 0
 

@@ -1,16 +1,26 @@
-"""Cost of turning MTi bytes into a sample: Xbus stream parsing plus MTData2 decoding, per frame.
+"""Cost of turning MTi bytes into a sample: Xbus stream parsing plus MTData2 decoding, per frame; and the real
+reader thread (drivers.xsens.mti) against the emulator at the robot's 115200 bit/s and 100 Hz, with each frame
+handed over whole (what the emulator does by default) and in the 1 ms pieces of an FTDI adapter's latency timer,
+with the reader sleeping out a begun frame's rest on the wire and without (reading each piece as it comes).
 
 ``run()`` returns one row per case; ``python -m benchmarks.mti`` prints them as a Markdown table.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import time
 from collections.abc import Callable
+from unittest import mock
 
+from benchmarks.daemon import threads_cpu_s
+from drivers.fake.mti import FakeMti
 from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2
+from drivers.xsens import mti as mti_driver
 from drivers.xsens.mtdata2 import STANDARD_XDIS, MtData2
+from drivers.xsens.settings import ImuSettings
 from drivers.xsens.xbus import XbusParser, build_frame
 
 EXAMPLE_73 = bytes.fromhex(
@@ -91,7 +101,51 @@ def _in_two_reads(frame: bytes) -> Callable[[], object]:
     return lambda: [mtdata2.decode(f.payload) for half in halves for f in parser.feed(half)]
 
 
+READER_BAUD = 115200
+READER_RATE_HZ = 100
+READER_S = 10.0
+"""Per case: the thread's CPU comes from /proc in clock ticks (10 ms), so 1 % of a core is ten of them."""
+
+
+def _reader(adapter_latency_s: float | None, *, wait: bool) -> dict[str, object]:
+    """The reader thread's wake-ups per frame and CPU over READER_S."""
+    pieces = "whole frames" if adapter_latency_s is None else f"{adapter_latency_s * 1e3:g} ms pieces"
+    rest = "the rest of a frame slept out" if wait else "each piece read as it comes"
+    with (
+        mock.patch.object(mti_driver, "MIN_WAIT_S", mti_driver.MIN_WAIT_S if wait else math.inf),
+        FakeMti(baudrate=READER_BAUD, rate_hz=READER_RATE_HZ, seed=1, adapter_latency_s=adapter_latency_s) as fake,
+        mti_driver.XsensMti(ImuSettings(port=fake.path, baudrate=READER_BAUD, rate_hz=READER_RATE_HZ)) as imu,
+    ):
+        end = time.monotonic() + 5.0
+        while imu.stats().frames < 20 and time.monotonic() < end:
+            time.sleep(0.05)
+        before, cpu_before, t_before = imu.stats(), threads_cpu_s(os.getpid()), time.monotonic()
+        time.sleep(READER_S)
+        after, cpu_after, t_after = imu.stats(), threads_cpu_s(os.getpid()), time.monotonic()
+    frames = after.frames - before.frames
+    reader_s = cpu_after.get("goatd-imu", 0.0) - cpu_before.get("goatd-imu", 0.0)
+    return {
+        "name": f"mti reader at {READER_BAUD} bit/s, {READER_RATE_HZ} Hz: {pieces}, {rest}",
+        "reads per frame": round((after.reads - before.reads) / max(1, frames), 2),
+        "reader thread, % of a core": round(100.0 * reader_s / (t_after - t_before), 2),
+        "frames": frames,
+        "counter gaps": after.counter_gaps,
+    }
+
+
+def reader_rows() -> list[dict[str, object]]:
+    return [
+        _reader(None, wait=True),
+        _reader(0.001, wait=False),
+        _reader(0.001, wait=True),
+    ]
+
+
 def run() -> list[dict[str, object]]:
+    return decode_rows() + reader_rows()
+
+
+def decode_rows() -> list[dict[str, object]]:
     rows = []
     for frame, label in ((EXAMPLE_73, "reference frame"), (FULL_FRAME, "full frame")):
         size = f"{len(frame)}-byte {label}"

@@ -176,6 +176,8 @@ class ImuStats:
     """Measured sample rate over the recent past."""
     reopens: int = 0
     """Times the driver reopened its device after losing it."""
+    reads: int = 0
+    """Reads that brought bytes: the reader's wake-ups, a few per frame where the adapter splits frames."""
 
 
 class Imu(ABC):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -220,3 +221,45 @@ def test_error_reply_raises_device_error() -> None:
 def test_missing_port_raises_port_error() -> None:
     with pytest.raises(PortError, match="/dev/does-not-exist"):
         XsensMti(ImuSettings(port="/dev/does-not-exist")).start()
+
+
+def _reads_per_frame(adapter_latency_s: float, seconds: float = 1.0) -> tuple[float, int]:
+    """The driver's reads per frame, and its counter gaps, over ``seconds`` of a 100 Hz stream at 115200 bit/s
+    that the emulator hands over in ``adapter_latency_s`` pieces (an FTDI's 1 ms latency timer: 11 bytes)."""
+    with (
+        FakeMti(baudrate=115200, rate_hz=100.0, seed=5, adapter_latency_s=adapter_latency_s) as device,
+        XsensMti(ImuSettings(port=device.path, baudrate=115200, rate_hz=100, ack_timeout_s=0.5)) as driver,
+    ):
+        assert wait_until(lambda: driver.stats().frames >= 10)
+        before = driver.stats()
+        time.sleep(seconds)
+        after = driver.stats()
+    return (after.reads - before.reads) / max(1, after.frames - before.frames), after.counter_gaps
+
+
+def test_a_frame_handed_over_in_pieces_does_not_wake_the_reader_for_every_piece() -> None:
+    """88 bytes in 1 ms pieces are eight pieces, and reading each as it comes took 15-16 reads a frame (a first
+    byte, then the rest of its piece). The reader sleeps while the rest of a begun frame is on the wire: about 4.
+    A stalled host only lowers the count (the pieces pile up and are read together)."""
+    reads, gaps = _reads_per_frame(0.001)
+    assert reads <= 6.0 and gaps == 0
+
+
+def test_the_emulator_hands_a_write_over_in_pieces_at_their_wire_times() -> None:
+    port = PtyPort(115200, adapter_latency_s=0.001)
+    client = os.open(port.path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        started = time.monotonic()
+        writer = threading.Thread(target=port.write, args=(bytes(range(88)),))
+        writer.start()
+        pieces: list[bytes] = []
+        while sum(map(len, pieces)) < 88 and time.monotonic() - started < 2.0:
+            pieces.append(os.read(client, 4096))
+        writer.join(timeout=2.0)
+        took_s = time.monotonic() - started
+    finally:
+        os.close(client)
+        port.close()
+    assert b"".join(pieces) == bytes(range(88))
+    assert len(pieces) >= 2  # a reader this eager sees several of the eight pieces apart
+    assert took_s >= 88 * 10 / 115200 * 0.9  # no sooner than the wire allows

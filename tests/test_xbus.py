@@ -148,3 +148,28 @@ def test_corrupted_and_truncated_streams(payloads: list[bytes], flips: list[tupl
 def test_decode_frame_raises_only_frame_error(raw: bytes) -> None:
     with contextlib.suppress(FrameError):
         decode_frame(raw)
+
+
+def test_missing_counts_down_to_the_end_of_the_frame_begun() -> None:
+    """What the IMU reader sleeps for: the bytes still to cross the wire before the frame in hand is complete."""
+    parser = XbusParser()
+    assert parser.missing == 0
+    seen = []
+    for byte in EXAMPLE:
+        parser.feed(bytes([byte]))
+        seen.append(parser.missing)
+    assert seen[:3] == [4, 3, 2]  # the header not yet read: the shortest frame's remainder
+    assert seen[3:] == [len(EXAMPLE) - k for k in range(4, len(EXAMPLE) + 1)]
+
+
+@PROPERTY
+@given(size=st.integers(min_value=0, max_value=600), split=st.integers(min_value=0, max_value=700))
+def test_missing_is_never_more_than_the_rest_of_a_real_frame(size: int, split: int) -> None:
+    frame = build_frame(0x36, bytes(size))
+    split = min(split, len(frame))
+    parser = XbusParser()
+    parser.feed(frame[:split])
+    header = 6 if size >= 255 else 4
+    assert 0 <= parser.missing <= len(frame) - split
+    if split >= header:
+        assert parser.missing == len(frame) - split

@@ -117,6 +117,7 @@ class Bridge:
         mocap: MocapSink | None = None,
         driver: Driver | None = None,
         imu_noise: ImuNoise | None = None,
+        imu_adapter_latency_s: float | None = None,
     ) -> None:
         if scenario is not None:
             params = replace(params, ground_slope_rad=math.radians(scenario.ground_slope_deg))
@@ -149,6 +150,7 @@ class Bridge:
             gyro_noise_rad_s=noise.gyro_noise_rad_s,
             gyro_bias_rad_s=self._bias.gyro_rad_s,
             seed=seed + 2,
+            adapter_latency_s=imu_adapter_latency_s,
         )
         self.driver = driver or _HeldCommands()
         timeline = scenario.timeline(seed) if scenario is not None else []

@@ -92,12 +92,15 @@ class FakeMti(EmulatedDevice):
         gyro_noise_rad_s: float = 0.0005,
         gyro_bias_rad_s: Vec3 = (0.002, -0.001, 0.0005),
         seed: int | None = None,
+        adapter_latency_s: float | None = None,
     ) -> None:
         """``rate_hz``: output rate until a SetOutputConfiguration changes it; ``motion(t_s)`` gives the truth
-        at ``t_s`` seconds of device time; noise parameters are standard deviations."""
+        at ``t_s`` seconds of device time; noise parameters are standard deviations; ``adapter_latency_s``: the
+        client gets each frame in pieces, what crossed the wire in each such period (:class:`PtyPort`), as through
+        a USB-serial adapter's latency timer; None: each frame whole."""
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
-        self._port = PtyPort(baudrate)
+        self._port = PtyPort(baudrate, adapter_latency_s=adapter_latency_s)
         self.path = self._port.path
         self.baudrate = baudrate
         # A second descriptor on the client's side of the pty, only to ask how much it has left unread.

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import select
 import termios
 import threading
@@ -24,9 +25,10 @@ import serial
 
 from drivers.errors import DriverError, FrameError, ImuDeviceError, ImuError, ImuNoAnswer, PortError
 from drivers.interfaces import Imu, ImuSample, ImuStats
+from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2
 from drivers.xsens.messages import ACK, Mid, mid_name
-from drivers.xsens.settings import ImuSettings
+from drivers.xsens.settings import FULL_FRAME_BYTES, ImuSettings
 from drivers.xsens.xbus import Frame, XbusParser, build_frame
 from goatd.base.threadname import show_thread_name
 
@@ -44,6 +46,10 @@ REOPEN_FIRST_S = 0.1
 REOPEN_MAX_S = 2.0
 """A lost port is reopened after REOPEN_FIRST_S, the wait doubling to REOPEN_MAX_S: a re-plugged USB adapter is
 back within about a second, and one that is not does not come back faster for being hammered."""
+READ_BYTES = 4096
+"""More than the kernel's tty buffer holds: one read takes everything that has arrived."""
+MIN_WAIT_S = 0.0005
+"""A frame's rest due sooner than this is read as it comes: a shorter sleep saves no wake-up."""
 _ARRIVALS_KEPT = 4096
 """Arrival times kept for the rate: more than a window's worth at the fastest output (2000 Hz)."""
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -85,6 +91,13 @@ class XsensMti(Imu):
         self._after_ack: list[Frame] = []  # frames that came in the same read as the last ack
         self._lost_since_s: float | None = None
         self._reopens = 0
+        self._reads = 0
+        """Reads that brought bytes while streaming (for the wake-ups per frame)."""
+        self._max_wait_s = wire_time_s(FULL_FRAME_BYTES, settings.baudrate)
+        """The longest sleep for a frame's rest: a false start may announce kilobytes that never come."""
+        self._wake_r, self._wake_w = os.pipe()
+        """close() writes to it to wake the reader from its wait for bytes."""
+        os.set_blocking(self._wake_w, False)
 
     # --- Imu ------------------------------------------------------------------------------------------------
 
@@ -99,7 +112,8 @@ class XsensMti(Imu):
         return self._latest
 
     def _bring_up(self) -> None:
-        """Open the port, configure the device and switch to blocking reads; on failure the port is released."""
+        """Open the port and configure the device; on failure the port is released. From here the reader thread
+        waits in the kernel for bytes (:meth:`_stream`)."""
         self._serial = self._open()
         try:
             if self._settings.configure:
@@ -107,9 +121,6 @@ class XsensMti(Imu):
                 # Samples that arrived with the GoToMeasurement ack are the first of the new stream.
                 with self._lock:
                     self._publish(self._after_ack, time.monotonic())
-            with self._port_errors("switching to blocking reads"):
-                # From here the reader blocks in the kernel until bytes arrive; close() wakes it with cancel_read().
-                self._serial.timeout = None
         except BaseException:
             self._release_port()
             raise
@@ -123,6 +134,7 @@ class XsensMti(Imu):
                 counter_gaps=self._counter_gaps,
                 rate_hz=self._measured_rate_hz(time.monotonic()),
                 reopens=self._reopens,
+                reads=self._reads,
             )
 
     def close(self) -> None:
@@ -130,14 +142,17 @@ class XsensMti(Imu):
             return
         self._closed = True
         self._stop.set()
-        thread, ser = self._thread, self._serial
-        if thread is not None and ser is not None:
-            with contextlib.suppress(OSError):  # a vanished port: the reader has stopped on its own error
-                ser.cancel_read()
+        thread = self._thread
+        if thread is not None:
+            with contextlib.suppress(OSError):  # a full pipe: a wake-up is already waiting
+                os.write(self._wake_w, b"\0")
             thread.join(timeout=CLOSE_JOIN_S)
             if thread.is_alive():
                 _log.warning("%s: IMU reader thread did not stop within %.1f s", self._settings.port, CLOSE_JOIN_S)
         self._release_port()
+        if thread is None or not thread.is_alive():  # a reader still running may yet wait on it
+            for fd in (self._wake_r, self._wake_w):
+                os.close(fd)
 
     # --- link state -----------------------------------------------------------------------------------------
 
@@ -172,7 +187,7 @@ class XsensMti(Imu):
     def _open(self) -> serial.Serial:
         s = self._settings
         try:
-            # timeout=0: reads during configuration never block; _receive() waits in select() instead.
+            # timeout=0: reads never block; _receive() (configuring) and _stream() (streaming) wait in the kernel.
             return serial.Serial(
                 port=s.port, baudrate=s.baudrate, timeout=0, write_timeout=WRITE_TIMEOUT_S, exclusive=True
             )
@@ -277,12 +292,30 @@ class XsensMti(Imu):
             _log.exception("%s: IMU reader stopped", port)
 
     def _stream(self) -> None:
-        ser = self._require_serial()
+        fd = self._require_serial().fileno()  # pyserial leaves it non-blocking
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)
+        poller.register(self._wake_r, select.POLLIN)
         while not self._stop.is_set():
-            # Blocks in select() until at least one byte arrives or close() calls cancel_read().
-            chunk = ser.read(max(1, ser.in_waiting))
-            if chunk:
-                self._ingest(chunk, time.monotonic())
+            # One wake-up per arrival, taking all of it: pyserial's read(n) would first return a lone byte.
+            ready = {ready_fd for ready_fd, _ in poller.poll()}
+            if self._wake_r in ready:
+                return
+            try:
+                chunk = os.read(fd, READ_BYTES)
+            except BlockingIOError:  # woken for nothing after all (EINTR-like): not a lost link
+                continue
+            if not chunk:  # readable, yet nothing: what a tty whose device went away reports
+                raise serial.SerialException(f"{self._settings.port}: readable but returned no data (unplugged?)")
+            self._ingest(chunk, time.monotonic())
+            self._reads += 1
+            # A USB-serial adapter or a UART hands a frame over in pieces (each latency-timer period, each FIFO
+            # fill): rather than wake for every one, sleep while the rest of the frame is on the wire. It cannot
+            # be complete sooner, so the sample comes no later (bar the sleep's own overshoot, a tenth of a
+            # millisecond); close() ends the sleep.
+            rest_s = wire_time_s(self._parser.missing, self._settings.baudrate)
+            if rest_s > MIN_WAIT_S:
+                self._stop.wait(min(rest_s, self._max_wait_s))
 
     def _reopen(self) -> None:
         """Open and configure the port again until it works or close() is called (reader thread; the caller's

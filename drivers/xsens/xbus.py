@@ -94,6 +94,21 @@ class XbusParser:
         """Bytes held waiting for the rest of a frame."""
         return len(self._buf)
 
+    @property
+    def missing(self) -> int:
+        """At least how many more bytes the frame begun in the buffer needs (0 with none begun): its whole length
+        once its header has come, else what the shortest frame (or extended header) still lacks."""
+        buf, n = self._buf, len(self._buf)
+        if n == 0:
+            return 0
+        if n < 4:
+            return 5 - n
+        if buf[3] != EXTENDED_LENGTH:
+            return max(0, 4 + buf[3] + 1 - n)
+        if n < 6:
+            return 7 - n
+        return max(0, 6 + min((buf[4] << 8) | buf[5], self._max_payload) + 1 - n)
+
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Add received bytes; return every frame they complete, in order. Never raises on content."""
         buf = self._buf

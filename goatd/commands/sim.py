@@ -43,6 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mocap-rate", type=float, default=100.0, help="motion-capture frames per second (default 100)"
     )
     parser.add_argument("--record-mocap", metavar="CSV", help="write the motion capture as a Motive CSV export on exit")
+    parser.add_argument(
+        "--imu-adapter-latency-ms",
+        type=float,
+        help="hand the IMU's frames over in the pieces a USB-serial adapter with this latency timer delivers "
+        "(an FTDI's: 1); default: each frame whole",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenarios.load(args.scenario) if args.scenario else None
     if not 1.0 <= args.mocap_rate <= 1000.0:
         print("goatd sim: --mocap-rate must be within 1..1000 Hz", file=sys.stderr)
+        return 2
+    if args.imu_adapter_latency_ms is not None and not 0.0 < args.imu_adapter_latency_ms <= 100.0:
+        print("goatd sim: --imu-adapter-latency-ms must be within (0, 100]", file=sys.stderr)
         return 2
     rate_hz = mocap_rate_hz(args.mocap_rate)
     if abs(rate_hz - args.mocap_rate) > 1e-6:
@@ -77,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
                 mocap_rate_hz=rate_hz,
                 mocap=Fanout([publisher, recorder]),
                 driver=driver,
+                imu_adapter_latency_s=_ms_to_s(args.imu_adapter_latency_ms),
             )
             if bridge.plant.radius_mismatch:
                 print(f"goatd sim: warning: {bridge.plant.radius_mismatch}", file=sys.stderr)
@@ -142,3 +152,7 @@ def _fault_handler(bridge: Any) -> Any:
         print(f"goatd sim: fault injected: {fault}", file=sys.stderr, flush=True)
 
     return handle
+
+
+def _ms_to_s(value_ms: float | None) -> float | None:
+    return None if value_ms is None else value_ms / 1e3

@@ -158,6 +158,7 @@ def diag_message(
             "resyncs": imu.resyncs,
             "counter_gaps": imu.counter_gaps,
             "reopens": imu.reopens,
+            "reads": imu.reads,
             "lost_s": imu_lost_s,
         },
         "estimator": {"resets": c.estimator_resets, "width_rejected": c.estimate.width.rejected},
