@@ -32,6 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import orjson
 import zenoh
 
 from bench.sim.rig import Operator, Simulator, daemon, simulator
@@ -133,7 +134,8 @@ def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: flo
     def on_state(sample: zenoh.Sample) -> None:
         # Only the timing is kept (list.append is atomic): a 10-minute hold at 200 Hz is 120 000 states.
         if measuring:
-            timing = json.loads(sample.payload.to_bytes()).get("timing")
+            # orjson: at 200 Hz this process's parsing shares the two cores with the daemon being measured.
+            timing = orjson.loads(sample.payload.to_bytes()).get("timing")
             if timing:
                 timings.append(timing)
 
@@ -177,15 +179,20 @@ def _one(tmp: Path, sim: Simulator, setup: Setup, *, priority: int, seconds: flo
     row["empty loop: overruns, max lateness ms"] = f"{baseline['overruns']}, {baseline['max'] * 1e3:.1f}"
     row["CPU % of a core"] = 100.0 * (cpu1 - cpu0) / (wall1 - wall0)
     row["CPU by thread, % of a core"] = _share_by_thread(threads0, threads1, wall1 - wall0)
+    frames = diag1["imu"]["frames"] - diag0["imu"]["frames"]
+    row["IMU reads per frame"] = (diag1["imu"].get("reads", 0) - diag0["imu"].get("reads", 0)) / max(1, frames)
     return row
 
 
-def measure(setups: tuple[Setup, ...], priorities: tuple[int, ...], seconds: float) -> list[dict[str, object]]:
+def measure(
+    setups: tuple[Setup, ...], priorities: tuple[int, ...], seconds: float, *, sim_args: tuple[str, ...] = ()
+) -> list[dict[str, object]]:
+    """Each setup at each priority; ``sim_args``: more ``goatd sim`` arguments (the IMU adapter's pieces)."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         for baudrate in sorted({setup[1] for setup in setups}):
-            with simulator(tmp, "bench", config_yaml=f"motors: {{baudrate: {baudrate}}}\n") as sim:
+            with simulator(tmp, "bench", *sim_args, config_yaml=f"motors: {{baudrate: {baudrate}}}\n") as sim:
                 for setup in setups:
                     if setup[1] == baudrate:
                         for priority in priorities:
@@ -208,11 +215,19 @@ def main(argv: list[str], table: Callable[[list[dict[str, object]]], str]) -> in
     parser.add_argument(
         "--priority", type=int, default=0, metavar="N", help="--hold's daemon.realtime_priority (0: normal)"
     )
+    parser.add_argument(
+        "--imu-pieces-ms",
+        type=float,
+        metavar="MS",
+        help="--hold's IMU frames handed over in an adapter's pieces (goatd sim --imu-adapter-latency-ms)",
+    )
     args = parser.parse_args(argv)
     if args.empty_loop:  # the side-by-side baseline, in its own process
         print(json.dumps(_empty_loop(*args.empty_loop)))
     elif args.hold:
-        print(table(measure(((args.rate, args.baud, args.read_ahead),), (args.priority,), args.hold)))
+        pieces = () if args.imu_pieces_ms is None else ("--imu-adapter-latency-ms", str(args.imu_pieces_ms))
+        setup = ((args.rate, args.baud, args.read_ahead),)
+        print(table(measure(setup, (args.priority,), args.hold, sim_args=pieces)))
     else:
         print(table(run()))
     return 0

@@ -95,9 +95,8 @@ class XsensMti(Imu):
         """Reads that brought bytes while streaming (for the wake-ups per frame)."""
         self._max_wait_s = wire_time_s(FULL_FRAME_BYTES, settings.baudrate)
         """The longest sleep for a frame's rest: a false start may announce kilobytes that never come."""
-        self._wake_r, self._wake_w = os.pipe()
-        """close() writes to it to wake the reader from its wait for bytes."""
-        os.set_blocking(self._wake_w, False)
+        self._wake: tuple[int, int] | None = None
+        """A pipe (read end, write end) that close() writes to, waking the reader from its wait for bytes."""
 
     # --- Imu ------------------------------------------------------------------------------------------------
 
@@ -105,6 +104,8 @@ class XsensMti(Imu):
         if self._serial is not None or self._closed:
             raise RuntimeError("XsensMti.start() may be called once")
         self._bring_up()
+        self._wake = os.pipe()
+        os.set_blocking(self._wake[1], False)
         self._thread = threading.Thread(target=self._read_loop, name=f"imu-reader:{self._settings.port}", daemon=True)
         self._thread.start()
 
@@ -142,17 +143,17 @@ class XsensMti(Imu):
             return
         self._closed = True
         self._stop.set()
-        thread = self._thread
-        if thread is not None:
+        thread, wake = self._thread, self._wake
+        if thread is not None and wake is not None:
             with contextlib.suppress(OSError):  # a full pipe: a wake-up is already waiting
-                os.write(self._wake_w, b"\0")
+                os.write(wake[1], b"\0")
             thread.join(timeout=CLOSE_JOIN_S)
             if thread.is_alive():
                 _log.warning("%s: IMU reader thread did not stop within %.1f s", self._settings.port, CLOSE_JOIN_S)
+            else:  # a reader still running may yet wait on the pipe: it is left open then
+                for fd in wake:
+                    os.close(fd)
         self._release_port()
-        if thread is None or not thread.is_alive():  # a reader still running may yet wait on it
-            for fd in (self._wake_r, self._wake_w):
-                os.close(fd)
 
     # --- link state -----------------------------------------------------------------------------------------
 
@@ -293,13 +294,15 @@ class XsensMti(Imu):
 
     def _stream(self) -> None:
         fd = self._require_serial().fileno()  # pyserial leaves it non-blocking
+        assert self._wake is not None  # made by start(), before the thread
+        wake_fd = self._wake[0]
         poller = select.poll()
         poller.register(fd, select.POLLIN)
-        poller.register(self._wake_r, select.POLLIN)
+        poller.register(wake_fd, select.POLLIN)
         while not self._stop.is_set():
             # One wake-up per arrival, taking all of it: pyserial's read(n) would first return a lone byte.
             ready = {ready_fd for ready_fd, _ in poller.poll()}
-            if self._wake_r in ready:
+            if wake_fd in ready:
                 return
             try:
                 chunk = os.read(fd, READ_BYTES)
