@@ -358,8 +358,9 @@ def _intruder(credentials: str | None) -> Callable[[Run], None]:
 FAULTS: tuple[Fault, ...] = (
     Fault("one motor silent", _link({"motor_silent": "wheel.front_left"}), _link({"motors_silent": False})),
     Fault("all motors silent", _link({"motors_silent": True}), _link({"motors_silent": False})),
-    Fault("CRC errors on the bus", _link({"crc_errors": 10}), hold_s=1.0, must_stop=False, may_hold=True,
-          note="10 corrupt replies from every motor: reads fail for a few ticks (wheels held meanwhile)"),
+    Fault("CRC errors on the bus", _link({"crc_errors_s": 30.0}), _link({"crc_errors_s": 0.0}), hold_s=1.0,
+          note="a noise burst: every reply of every motor corrupt for 1 s; the reads fail, which holds the wheels "
+               "by design"),
     Fault("late replies", _link({"late_replies_s": 0.03}), _link({"late_replies_s": 0.0}),
           note="every reply 30 ms late, past every deadline: the reads fail while it lasts"),
     Fault("stray replies", _link({"stray_replies": 5}), hold_s=1.0, must_stop=False, may_hold=True,
@@ -643,7 +644,8 @@ def report_markdown(rows: Sequence[Row], *, when: str) -> str:
         else:
             held = [bool(r.interrupted) for r in group]
             stop = _count(held, "held, then back") if any(held) else "not interrupted"
-        outcomes = sorted({r.outcome for r in group})
+        # Every run survived: the first's words stand for all (an exit's reason differs only in its timings).
+        outcomes = [first.outcome] if all(r.survived for r in group) else sorted({r.outcome for r in group})
         survived = "; ".join(outcomes) + (
             "" if len(group) == 1 else f" ({sum(r.survived for r in group)}/{len(group)})"
         )

@@ -279,6 +279,18 @@ def test_corrupt_crc(sdk: Sdk, bus: FakeXM430Bus) -> None:
     assert group.fastSyncRead() == COMM_SUCCESS
 
 
+def test_a_crc_burst_corrupts_every_reply_until_it_is_ended(sdk: Sdk, bus: FakeXM430Bus) -> None:
+    bus.faults.corrupt_crc_for(13, 60.0)  # a noise burst: however many replies are asked for meanwhile
+    group = GroupSyncRead(sdk.port, sdk.ph, PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE)
+    for i in IDS:
+        group.addParam(i)
+    assert [sdk.ph.ping(sdk.port, 13)[1] for _ in range(5)] == [COMM_RX_CORRUPT] * 5
+    assert group.fastSyncRead() == COMM_RX_CORRUPT
+    assert sdk.ph.ping(sdk.port, 12)[1] == COMM_SUCCESS  # only the motor named
+    bus.faults.corrupt_crc_for(13, 0.0)
+    assert group.fastSyncRead() == COMM_SUCCESS
+
+
 def test_late_replies(sdk: Sdk, bus: FakeXM430Bus) -> None:
     bus.faults.delay_replies(14, 0.010)
     start = time.monotonic()

@@ -49,6 +49,13 @@ class LinkFault:
         choices=MOTOR_ROLES,
     )
     crc_errors: int | None = setting(None, doc="the next this many replies of every motor fail their CRC", ge=1, le=1e4)
+    crc_errors_s: float | None = setting(
+        None,
+        unit="s",
+        doc="every reply of every motor fails its CRC for this long (a noise burst); 0 ends it",
+        ge=0.0,
+        le=60.0,
+    )
     late_replies_s: float | None = setting(
         None,
         unit="s",
@@ -100,6 +107,9 @@ def apply(fault: LinkFault, bus: FakeXM430Bus, mti: FakeMti, motors: MotorsSetti
     elif fault.crc_errors is not None:
         for role in MOTOR_ROLES:
             bus.faults.corrupt_crc(motor_id(motors, role), fault.crc_errors)
+    elif fault.crc_errors_s is not None:
+        for role in MOTOR_ROLES:
+            bus.faults.corrupt_crc_for(motor_id(motors, role), fault.crc_errors_s)
     elif fault.late_replies_s is not None:
         for role in MOTOR_ROLES:
             bus.faults.delay_replies(motor_id(motors, role), fault.late_replies_s)

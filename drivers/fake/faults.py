@@ -5,7 +5,9 @@ Both are thread-safe: a test or the bench calls them while the bus thread serves
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 
@@ -25,6 +27,7 @@ class FaultInjector:
         self._lock = threading.Lock()
         self._silent: set[int] = set()
         self._corrupt: Counter[int] = Counter()
+        self._corrupt_until_s: dict[int, float] = {}
         self._delay_s: dict[int, float] = {}
         self._strays: list[tuple[int, int]] = []
         self._on_hardware_error = on_hardware_error
@@ -45,6 +48,15 @@ class FaultInjector:
         """
         with self._lock:
             self._corrupt[motor_id] += count
+
+    def corrupt_crc_for(self, motor_id: int, seconds: float) -> None:
+        """Every reply involving the motor carries a wrong CRC for the next ``seconds`` (a noise burst on the
+        line, whatever is asked meanwhile); 0 ends it."""
+        with self._lock:
+            if seconds > 0.0:
+                self._corrupt_until_s[motor_id] = time.monotonic() + seconds
+            else:
+                self._corrupt_until_s.pop(motor_id, None)
 
     def delay_replies(self, motor_id: int, seconds: float) -> None:
         """The motor answers ``seconds`` later than its Return Delay Time; 0 restores it."""
@@ -74,6 +86,7 @@ class FaultInjector:
         with self._lock:
             self._silent.clear()
             self._corrupt.clear()
+            self._corrupt_until_s.clear()
             self._delay_s.clear()
             self._strays.clear()
 
@@ -84,8 +97,11 @@ class FaultInjector:
             return motor_id in self._silent
 
     def take_corruption(self, motor_id: int) -> bool:
-        """Whether this reply of the motor is to be corrupted (uses up one of its pending corruptions)."""
+        """Whether this reply of the motor is to be corrupted (uses up one of its pending corruptions, unless a
+        burst of :meth:`corrupt_crc_for` is on)."""
         with self._lock:
+            if time.monotonic() < self._corrupt_until_s.get(motor_id, -math.inf):
+                return True
             if self._corrupt[motor_id] <= 0:
                 return False
             self._corrupt[motor_id] -= 1
