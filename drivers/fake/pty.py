@@ -16,7 +16,7 @@ import time
 import tty
 
 from drivers.errors import PortError
-from drivers.wire import wire_time_s
+from drivers.wire import BITS_PER_BYTE, wire_time_s
 
 WRITE_STALL_S = 1.0
 """How long a write may wait for a client that has stopped reading before the bytes are dropped."""
@@ -41,9 +41,11 @@ class PtyPort:
         self.path = os.ttyname(self._slave)
         self.baudrate = baudrate
         self._piece_bytes = (
-            None if adapter_latency_s is None or not baudrate else max(1, round(adapter_latency_s * baudrate / 10))
+            None
+            if adapter_latency_s is None or not baudrate
+            else max(1, round(adapter_latency_s * baudrate / BITS_PER_BYTE))
         )
-        """Bytes that cross the wire in one adapter period (10 bits a byte on an 8N1 line)."""
+        """Bytes that cross the wire in one adapter period."""
         self._wire_free_at = 0.0
         self._closed = False
 
