@@ -21,7 +21,8 @@ import numpy as np
 import zenoh
 
 from bench.sim.rig import Daemon, Operator, daemon, simulator, write_config
-from benchmarks.daemon import cpu_s, drive
+from benchmarks.cpu import cpu_s
+from benchmarks.daemon import drive
 from goatd.zenoh_session import ZenohSettings, free_loopback_port, open_session
 
 RATE_HZ = 100.0

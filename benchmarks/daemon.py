@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,7 @@ import orjson
 import zenoh
 
 from bench.sim.rig import Operator, Simulator, daemon, simulator
+from benchmarks.cpu import cpu_s, threads_cpu_s
 from goatd.daemon.clock import SystemClock
 from goatd.zenoh_session import key
 
@@ -51,30 +51,6 @@ PRIORITIES = (0, 20)
 WARM_UP_S = 3.0
 MEASURE_S = 20.0
 STAGES = ("bus", "read", "policy", "control", "publish", "tick", "lateness")
-
-
-def _stat_cpu_s(stat: Path) -> float:
-    """User + system seconds from a /proc stat file (a process's or one thread's)."""
-    fields = stat.read_text().rsplit(")", 1)[1].split()
-    utime, stime = int(fields[11]), int(fields[12])
-    return (utime + stime) / os.sysconf("SC_CLK_TCK")
-
-
-def cpu_s(pid: int) -> float:
-    return _stat_cpu_s(Path(f"/proc/{pid}/stat"))
-
-
-def threads_cpu_s(pid: int) -> dict[str, float]:
-    """User + system seconds per thread name (the daemon names its own: goatd.base.threadname), threads of one
-    name summed; the main thread, which runs the loop, as "loop"."""
-    by_name: dict[str, float] = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            name = "loop" if task.name == str(pid) else (task / "comm").read_text().strip()
-            by_name[name] = by_name.get(name, 0.0) + _stat_cpu_s(task / "stat")
-        except OSError:  # the thread ended meanwhile
-            continue
-    return by_name
 
 
 def _share_by_thread(before: dict[str, float], after: dict[str, float], wall_s: float, shown: int = 6) -> str:

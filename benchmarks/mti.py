@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from unittest import mock
 
-from benchmarks.daemon import threads_cpu_s
+from benchmarks.cpu import threads_cpu_s
 from drivers.fake.mti import FakeMti
 from drivers.wire import wire_time_s
 from drivers.xsens import mtdata2

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import math
 import os
 import select
 import time
@@ -81,7 +80,10 @@ class PtyPort:
         if self._closed:
             raise PortError(f"{self.path}: emulator port is closed")
         step = self._piece_bytes or len(data)
-        give_up_at = math.inf
+        # One deadline for the whole write, pieces included: when its last byte leaves the wire, then the stall
+        # allowance.
+        wire_s = wire_time_s(len(data), self.baudrate) if self.baudrate else 0.0
+        give_up_at = max(time.monotonic(), self._wire_free_at) + wire_s + WRITE_STALL_S
         for start in range(0, len(data), max(1, step)):
             piece = data[start : start + step]
             if self.baudrate:
@@ -91,8 +93,6 @@ class PtyPort:
                 delay = self._wire_free_at - now
                 if delay > 0:
                     time.sleep(delay)
-            if give_up_at == math.inf:
-                give_up_at = time.monotonic() + WRITE_STALL_S
             if not self._send(piece, give_up_at):
                 return
 
