@@ -4,7 +4,8 @@
 The yaw loop's K_p, K_i and K_d (eq. 3, per step at 20 Hz; the anti-windup limit stays at INTEGRAL_LIMIT and
 the forward loop keeps the paper's gains: tuning it too would double the runs) are searched within ``BOUNDS``,
 each candidate scored through bench/closed_loop.py's own run functions on a fresh ``goatd sim`` and ``goatd run``
-with the candidate's gains as the ``control.yaw`` override of the paper's profile (estimated W, PID on):
+with the candidate's gains as the ``control.yaw`` override of the tuned profile (estimated W, PID on; the paper's
+forward gains and the tuned profile's wind-down α, 0.95, the α the shipped winner was searched with):
 
     score = |e_yaw| / YAW_SCALE_RAD_S + d_lat / DRIFT_SCALE_M
 
@@ -194,7 +195,7 @@ def rig_score(tmp: Path, *, estimator: Path | None, durations: Durations) -> Sco
 
     def score(gains: Mapping[str, float], seed: int) -> Score:
         yaw = {**gains, "integral_limit": INTEGRAL_LIMIT}
-        variant = Variant("candidate", f"candidate {gains}", closed("paper", yaw=yaw))
+        variant = Variant("candidate", f"candidate {gains}", closed("tuned", yaw=yaw))
         turn = yaw_run(tmp, variant, seed, estimator=estimator, durations=durations)
         drive = broken_wheel_run(
             tmp, variant, FAULT, seed, estimator=estimator, duration_s=durations.wheel_s, stop_off_course=False
@@ -225,8 +226,10 @@ def winner_text(gains: Mapping[str, float]) -> str:
 
     python = ", ".join(f"{k}={v:g}" for k, v in yaw.items())
     return (
-        f"TUNED_GAINS = GainProfile(forward=PAPER_GAINS.forward, yaw=PidGainsSettings({python}))\n"
-        f"control: {{profile: tuned, profiles: {{tuned: {{forward: {flow(forward)}, yaw: {flow(yaw)}}}}}}}"
+        f"TUNED_GAINS = GainProfile(forward=PAPER_GAINS.forward, yaw=PidGainsSettings({python}), "
+        f"wind_down={TUNED_GAINS.wind_down:g})\n"
+        f"control: {{profile: tuned, profiles: {{tuned: {{forward: {flow(forward)}, yaw: {flow(yaw)}, "
+        f"wind_down: {TUNED_GAINS.wind_down:g}}}}}}}"
     )
 
 

@@ -60,17 +60,19 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
   rate_hz: 20.0                # Hz; loop rate on absolute deadlines (the paper's 20 Hz; 1-200; 100 and 200 hold)
   pid_enabled: true            # false: feed-forward only (wheels get the command as is), the paper's "without PID"
   pid_reference_rate_hz: 20.0  # Hz; ki, kd and wind_down are per step at this rate; other rates rescale by dt
-  wind_down: 0.95              # alpha of eq. 3: past errors decay by alpha per step (0.95: ~1 s); 1 = plain sum
   profile: paper               # PID gains in force: paper (eq. 3 as published, the default) or tuned, from profiles below
-  profiles:                    # named gain sets kp / ki / kd, per step at pid_reference_rate_hz; integral_limit: anti-windup
+  profiles:                    # named gain sets kp / ki / kd, per step at pid_reference_rate_hz; integral_limit: anti-windup; wind_down: alpha
     paper:                     # the paper's gains
       forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}   # forward velocity (paper: 1 / 0 / 0.1); integral term <= 0.2 m/s
       yaw: {kp: 1.0, ki: 0.01, kd: 0.01, integral_limit: 0.5}     # yaw rate (paper: 1 / 0.01 / 0.01); integral term <= 0.5 rad/s
+      wind_down: 0.9975        # alpha of eq. 3 (past errors decay by alpha per step: 20 s); not in the paper, calibrated on its yaw result
     tuned:                     # make tune's yaw gains (bench/tune.py, seeded; reports/tune/), the paper's forward gains
       forward: {kp: 1.0, ki: 0.0, kd: 0.1, integral_limit: 0.2}   # forward velocity: the paper's gains
       yaw: {kp: 5.0, ki: 0.427, kd: 0.00101, integral_limit: 0.5}  # yaw rate: make tune's winner (K_p on its search bound)
+      wind_down: 0.95          # alpha the tuning ran with (1 s)
   forward: null                # replaces the profile's forward gains, all four keys as above; null: the profile's
   yaw: null                    # replaces the profile's yaw gains, all four keys as above; null: the profile's
+  wind_down: null              # replaces the profile's alpha of eq. 3 (0-1; 1 = plain sum); null: the profile's
   derivative_filter_s: 0.0     # s; low-pass time constant on the derivative (of the measurement); 0 = none, as the paper
   zero_command_idle: true      # both commands zero: PID output zero and integral cleared (no creep on estimator bias)
   heading_hold: false          # true: driving with a zero yaw command, also hold the heading integrated from the estimated yaw rate

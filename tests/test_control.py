@@ -221,10 +221,11 @@ def test_paper_gains_step_response() -> None:
     # the robot responds: derivative on the measured rise, P on the remaining error
     second = pid.update(0.4, 0.0, 0.3, 0.0, T)
     assert second.lin.output == pytest.approx(0.4 + 0.1 - 0.1 * 0.3)
-    # a yaw error, held: the integral winds up at 0.01 per step, winding down by 0.95
+    # a yaw error, held: the integral winds up at 0.01 per step, winding down by the profile's α
+    alpha = PAPER_GAINS.wind_down
     for _ in range(3):
         out = pid.update(0.0, 1.0, 0.0, 0.5, T)
-    assert out.yaw.integral == pytest.approx(0.01 * 0.5 * (1 + 0.95 + 0.95**2))
+    assert out.yaw.integral == pytest.approx(0.01 * 0.5 * (1 + alpha + alpha**2))
 
 
 def test_zero_command_idles_both_loops() -> None:
@@ -525,16 +526,48 @@ def test_the_default_file_ships_the_paper_profile_and_the_tuning_runs_winner() -
 def test_a_profile_is_chosen_in_the_config_and_the_pid_runs_with_its_gains() -> None:
     control = config.loads(MINIMAL + "control:\n  profile: tuned\n").control
     assert control.gains == TUNED_GAINS
-    assert control.gains_sources() == {"forward": "profiles.tuned.forward", "yaw": "profiles.tuned.yaw"}
+    assert control.gains_sources() == {
+        "forward": "profiles.tuned.forward",
+        "yaw": "profiles.tuned.yaw",
+        "wind_down": "profiles.tuned.wind_down",
+    }
     assert gains_of(VelocityPid.from_settings(control)) == (TUNED_GAINS.forward, TUNED_GAINS.yaw)
     # A profile's numbers are the config's to change.
     edited = config.loads(
         MINIMAL + "control:\n  profiles:\n    paper:\n"
         "      forward: {kp: 0.5, ki: 0.0, kd: 0.0, integral_limit: 0.1}\n"
         "      yaw: {kp: 1.5, ki: 0.0, kd: 0.0, integral_limit: 0.1}\n"
+        "      wind_down: 0.9\n"
     ).control
-    assert (edited.gains.forward.kp, edited.gains.yaw.kp) == (0.5, 1.5)
+    assert (edited.gains.forward.kp, edited.gains.yaw.kp, edited.gains.wind_down) == (0.5, 1.5, 0.9)
     assert edited.profiles.tuned == TUNED_GAINS
+
+
+def test_a_profile_carries_its_own_wind_down_and_the_pid_runs_with_it() -> None:
+    paper = config.loads(MINIMAL).control
+    tuned = config.loads(MINIMAL + "control:\n  profile: tuned\n").control
+    # The tuned gains were searched with α 0.95; the paper profile's α is calibrated on its yaw result.
+    assert (PAPER_GAINS.wind_down, TUNED_GAINS.wind_down) == (0.9975, 0.95)
+    for control, alpha in ((paper, PAPER_GAINS.wind_down), (tuned, TUNED_GAINS.wind_down)):
+        pid = VelocityPid.from_settings(control)
+        assert control.gains.wind_down == pid.forward.wind_down == pid.yaw.wind_down == alpha
+    assert paper.gains_sources()["wind_down"] == "profiles.paper.wind_down"
+    # control.wind_down replaces the chosen profile's α, as forward / yaw replace its loops.
+    override = config.loads(MINIMAL + "control:\n  profile: tuned\n  wind_down: 0.99\n").control
+    assert override.gains.wind_down == VelocityPid.from_settings(override).yaw.wind_down == 0.99
+    assert override.gains.yaw == TUNED_GAINS.yaw and override.gains_sources()["wind_down"] == "wind_down"
+    assert "wind_down 0.99 (control.wind_down)" in override.gains_summary()
+
+
+def test_a_profile_written_without_its_wind_down_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"control\.profiles\.paper\.wind_down: required value missing"):
+        config.loads(
+            MINIMAL + "control:\n  profiles:\n    paper:\n"
+            "      forward: {kp: 0.5, ki: 0.0, kd: 0.0, integral_limit: 0.1}\n"
+            "      yaw: {kp: 1.5, ki: 0.0, kd: 0.0, integral_limit: 0.1}\n"
+        )
+    with pytest.raises(ConfigError, match=r"control\.wind_down: .*1\.5"):
+        config.loads(MINIMAL + "control:\n  wind_down: 1.5\n")
 
 
 def test_forward_or_yaw_replaces_one_loop_of_the_chosen_profile() -> None:
@@ -543,7 +576,7 @@ def test_forward_or_yaw_replaces_one_loop_of_the_chosen_profile() -> None:
     ).control
     assert control.gains.forward == PidGainsSettings(kp=0.5, ki=0.02, kd=0.0, integral_limit=0.1)
     assert control.gains.yaw == TUNED_GAINS.yaw
-    assert control.gains_sources() == {"forward": "forward", "yaw": "profiles.tuned.yaw"}
+    assert control.gains_sources() == {"forward": "forward", "yaw": "profiles.tuned.yaw", "wind_down": "profiles.tuned.wind_down"}
     assert gains_of(VelocityPid.from_settings(control))[0].kp == 0.5
     summary = control.gains_summary()
     assert "profile tuned" in summary and "forward kp 0.5 ki 0.02 kd 0 integral_limit 0.1 (control.forward)" in summary

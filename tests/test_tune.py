@@ -14,7 +14,7 @@ from bench.closed_loop import Variant
 from bench.tune import BOUNDS, Bound, Score, search
 from goatd.base import jsonsafe
 from goatd.base.schema import parse_yaml, section
-from goatd.control.gains import PAPER_GAINS, PidGainsSettings
+from goatd.control.gains import PAPER_GAINS, TUNED_GAINS, PidGainsSettings
 from goatd.control.settings import ControlSettings
 
 OPTIMUM = {"kp": 2.4, "ki": 0.04, "kd": 0.006}
@@ -121,7 +121,8 @@ def test_the_winner_text_is_config_the_daemon_accepts() -> None:
     control = section(ControlSettings, parse_yaml(config, source="winner")["control"], source="winner")
     assert control.profile == "tuned" and control.gains.forward == PAPER_GAINS.forward
     assert control.gains.yaw == PidGainsSettings(kp=2.7, ki=0.062, kd=0.0041, integral_limit=tune.INTEGRAL_LIMIT)
-    assert "yaw=PidGainsSettings(kp=2.7, ki=0.062, kd=0.0041, integral_limit=0.5)" in python
+    assert control.gains.wind_down == TUNED_GAINS.wind_down
+    assert "yaw=PidGainsSettings(kp=2.7, ki=0.062, kd=0.0041, integral_limit=0.5), wind_down=0.95" in python
 
 
 def test_the_rig_score_runs_the_candidate_as_the_yaw_override_and_adds_its_scaled_terms(
@@ -146,6 +147,7 @@ def test_the_rig_score_runs_the_candidate_as_the_yaw_override_and_adds_its_scale
     assert turn is drive and turn_seed == drive_seed == 7
     assert drive_args["fault"] == tune.FAULT and drive_args["stop_off_course"] is False
     control = section(ControlSettings, parse_yaml(turn.control_yaml, source="variant")["control"], source="variant")
-    assert control.pid_enabled and control.profile == "paper" and not control.heading_hold
+    assert control.pid_enabled and control.profile == "tuned" and not control.heading_hold
     assert control.gains.yaw == PidGainsSettings(kp=3.0, ki=0.2, kd=0.02, integral_limit=tune.INTEGRAL_LIMIT)
-    assert control.gains.forward == PAPER_GAINS.forward
+    # The candidates are scored with the α the shipped winner was searched with, not the paper profile's.
+    assert control.gains.forward == PAPER_GAINS.forward and control.gains.wind_down == TUNED_GAINS.wind_down == 0.95

@@ -198,17 +198,17 @@ class VelocityPid:
         """Both loops from the ``control:`` section, with the gains in force (``settings.gains``: the chosen
         profile's and any override), and heading hold where enabled (max_dt_s = LATE_TICK_PERIODS periods)."""
         max_dt_s = LATE_TICK_PERIODS * settings.period_s
+        gains = settings.gains
 
-        def loop(gains: PidGainsSettings) -> PidLoop:
+        def loop(loop_gains: PidGainsSettings) -> PidLoop:
             return PidLoop(
-                gains,
-                wind_down=settings.wind_down,
+                loop_gains,
+                wind_down=gains.wind_down,
                 reference_period_s=1.0 / settings.pid_reference_rate_hz,
                 max_dt_s=max_dt_s,
                 derivative_filter_s=settings.derivative_filter_s,
             )
 
-        gains = settings.gains
         return cls(
             loop(gains.forward),
             loop(gains.yaw),

@@ -2,7 +2,8 @@
 
 Units are SI and in the names. The PID gains come in named profiles (``profile`` picks one of ``profiles``):
 ``paper``, the paper's (Yuryev et al., §II-D, eq. 3) and the default, and ``tuned``, stiffer ones for the same
-equations. ``forward`` / ``yaw``, when set, replace one loop's gains of the chosen profile;
+equations; each with the wind-down α its gains are meant with. ``forward`` / ``yaw`` / ``wind_down``, when set,
+replace one loop's gains or the α of the chosen profile;
 :attr:`ControlSettings.gains` is what is in force. Gains are per control step at the paper's 20 Hz:
 ``pid_reference_rate_hz`` says at which rate they mean what they say, and :mod:`goatd.control.pid` rescales the
 integral and derivative by the real ``dt`` so that the same gains give the same behaviour in time at 100 Hz or on
@@ -73,17 +74,17 @@ class ControlSettings:
         20.0,
         unit="Hz",
         doc=(
-            "rate at which ki, kd and wind_down are per step (the paper's 20 Hz); other rates and late ticks "
+            "rate at which ki, kd and wind-down α are per step (the paper's 20 Hz); other rates and late ticks "
             "rescale the sum and the difference by dt, so the behaviour in time is the same"
         ),
         ge=1.0,
         le=200.0,
     )
-    wind_down: float = setting(
-        0.95,
+    wind_down: float | None = setting(
+        None,
         doc=(
-            "wind-down α of eq. 3: each step the integral's past errors are multiplied by α (α^(k-i) for error i), "
-            "so it forgets with a time constant of -1/(ln α · pid_reference_rate_hz) (0.95: ~1 s); 1 = plain sum"
+            "wind-down α of eq. 3 replacing the chosen profile's (each step the integral's past errors are "
+            "multiplied by α; 1 = plain sum); null: the profile's"
         ),
         ge=0.0,
         le=1.0,
@@ -93,7 +94,7 @@ class ControlSettings:
         doc="which of profiles holds the PID gains in force: paper (the default) or tuned",
         choices=PROFILE_NAMES,
     )
-    profiles: ProfilesSettings = setting(ProfilesSettings, doc="the named gain profiles, each both loops' gains")
+    profiles: ProfilesSettings = setting(ProfilesSettings, doc="the named gain profiles, each both loops' gains and α")
     forward: PidGainsSettings | None = setting(
         None,
         doc="forward-velocity gains replacing the chosen profile's (all four keys); null: the profile's",
@@ -264,28 +265,31 @@ class ControlSettings:
 
     @property
     def gains(self) -> GainProfile:
-        """The gains in force: the chosen profile's, each loop replaced by ``forward`` / ``yaw`` where set."""
+        """The gains in force: the chosen profile's, each loop and the wind-down replaced by ``forward`` / ``yaw``
+        / ``wind_down`` where set."""
         chosen: GainProfile = getattr(self.profiles, self.profile)
         return GainProfile(
             forward=chosen.forward if self.forward is None else self.forward,
             yaw=chosen.yaw if self.yaw is None else self.yaw,
+            wind_down=chosen.wind_down if self.wind_down is None else self.wind_down,
         )
 
     def gains_sources(self) -> dict[str, str]:
-        """Which key of the section each loop's gains in force come from: ``{"forward": "profiles.paper.forward",
-        "yaw": "yaw"}`` and the like."""
+        """Which key of the section each loop's gains and the wind-down in force come from: ``{"forward":
+        "profiles.paper.forward", "yaw": "yaw", "wind_down": "profiles.paper.wind_down"}`` and the like."""
         return {
-            loop: loop if getattr(self, loop) is not None else f"profiles.{self.profile}.{loop}"
-            for loop in ("forward", "yaw")
+            key: key if getattr(self, key) is not None else f"profiles.{self.profile}.{key}"
+            for key in ("forward", "yaw", "wind_down")
         }
 
     def gains_summary(self) -> str:
         """One line: the gains in force and where each loop's come from (what ``goatd check-config`` shows)."""
-        gains = self.gains
+        gains, sources = self.gains, self.gains_sources()
         parts = [
-            f"{loop} kp {g.kp:g} ki {g.ki:g} kd {g.kd:g} integral_limit {g.integral_limit:g} (control.{source})"
-            for (loop, source), g in zip(self.gains_sources().items(), (gains.forward, gains.yaw), strict=True)
+            f"{loop} kp {g.kp:g} ki {g.ki:g} kd {g.kd:g} integral_limit {g.integral_limit:g} (control.{sources[loop]})"
+            for loop, g in (("forward", gains.forward), ("yaw", gains.yaw))
         ]
+        parts.append(f"wind_down {gains.wind_down:g} (control.{sources['wind_down']})")
         hold = "on" if self.heading_hold else "off"
         return f"PID gains in force, profile {self.profile}: {'; '.join(parts)}; heading hold {hold}"
 
