@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-long lint typecheck bench faults soak data data-nominal train train-ablation eval closed-loop tune live-eval sim venv clean install-udev
+.PHONY: run test test-long lint typecheck bench faults soak data data-nominal train train-ablation eval closed-loop wind-down tune live-eval sim venv clean install-udev
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -89,6 +89,11 @@ eval: $(STAMP)
 # reports/closed_loop/. Exits 0 with targets missed (the report says which); --strict exits 1 instead.
 closed-loop: $(STAMP)
 	$(BIN)/python -m bench.closed_loop --seeds 1 2 3 --out reports/closed_loop
+
+# The paper profile's wind-down alpha, calibrated on the paper's yaw result (bench/wind_down.py): the yaw experiment
+# with the paper's gains and six alphas, 3 seeds, about 10 minutes on 2 cores, into reports/closed_loop/wind_down.*.
+wind-down: $(STAMP)
+	$(BIN)/python -m bench.wind_down --seeds 1 2 3 --out reports/closed_loop
 
 # A seeded tuning run of the yaw loop's gains on the closed-loop experiments (bench/tune.py): about 16 scored
 # candidate-seed pairs, each a yaw-tracking and a broken-wheel run, about 15 minutes on 2 cores, into

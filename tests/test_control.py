@@ -576,7 +576,11 @@ def test_forward_or_yaw_replaces_one_loop_of_the_chosen_profile() -> None:
     ).control
     assert control.gains.forward == PidGainsSettings(kp=0.5, ki=0.02, kd=0.0, integral_limit=0.1)
     assert control.gains.yaw == TUNED_GAINS.yaw
-    assert control.gains_sources() == {"forward": "forward", "yaw": "profiles.tuned.yaw", "wind_down": "profiles.tuned.wind_down"}
+    assert control.gains_sources() == {
+        "forward": "forward",
+        "yaw": "profiles.tuned.yaw",
+        "wind_down": "profiles.tuned.wind_down",
+    }
     assert gains_of(VelocityPid.from_settings(control))[0].kp == 0.5
     summary = control.gains_summary()
     assert "profile tuned" in summary and "forward kp 0.5 ki 0.02 kd 0 integral_limit 0.1 (control.forward)" in summary
