@@ -77,9 +77,8 @@ TUNED_GAINS = GainProfile(
 )
 """The paper's forward gains and the yaw gains of ``make tune`` (bench/tune.py, seeds 1 2 3, search seed 0, run on
 2026-12-18: the winner of 12 candidates, mean score 2.74 against the paper's 7.9; reports/tune/), with the α the
-search ran with, 0.95. Its K_p sits on
-the search's upper bound (5): the score counts the steady yaw error and the broken wheel's drift, not the wheel
-effort or the frame's rocking, which a stiffer loop stirs."""
+search ran with, 0.95. Its K_p sits on the search's upper bound (5): the score counts the steady yaw error and the
+broken wheel's drift, not the wheel effort or the frame's rocking, which a stiffer loop stirs."""
 
 
 @dataclass(frozen=True, slots=True)
