@@ -736,7 +736,8 @@ def test_heading_hold_steers_against_a_yaw_bias_and_keeps_the_heading_error_boun
     paper.run(200, at={1: paper.command(0.2)})
     residual = np.array([s["ang_vel"][2] for s in paper.states[2:]])
     assert all(_held(s) == (False, 0.0, 0.0) for s in paper.states)
-    assert float(np.mean(residual[-40:])) > 0.03
+    # Its leaky integral (the paper profile's α: a 20 s memory) wears the rate down over tens of seconds, not 10.
+    assert float(np.mean(residual[-40:])) > 0.02
     assert float(np.sum(residual * PERIOD_S)) > 5 * errors[-1]
 
 
