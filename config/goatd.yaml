@@ -75,6 +75,7 @@ control:                       # the control loop: feedforward PID (paper eqs. 2
   wind_down: null              # replaces the profile's alpha of eq. 3 (0-1; 1 = plain sum); null: the profile's
   derivative_filter_s: 0.0     # s; low-pass time constant on the derivative (of the measurement); 0 = none, as the paper
   zero_command_idle: true      # both commands zero: PID output zero and integral cleared (no creep on estimator bias)
+  integral_reset_on_sign_change: true  # a command changing sign (or to/from zero) restarts that loop's integral (no turn tail after a turn)
   heading_hold: false          # true: driving with a zero yaw command, also hold the heading integrated from the estimated yaw rate
   heading_gain_per_s: 1.0      # 1/s; k_h: heading hold adds -k_h x heading error (rad) to the yaw command (rad/s)
   heading_max_error_rad: 0.5   # rad; the accumulated heading error is clamped to +-this

@@ -239,6 +239,45 @@ def test_zero_command_idles_both_loops() -> None:
     assert literal.update(0.0, 0.0, 0.02, 0.0, T).lin.output == pytest.approx(-0.02)
 
 
+def test_a_yaw_command_changing_sign_starts_the_yaw_integral_afresh() -> None:
+    """A turn's sum is what the turn's slip took; kept, it turns the robot on after the turn command ends."""
+    pid = paper_pid()
+    for _ in range(40):
+        pid.update(0.3, 0.5, 0.3, 0.3, T)  # turning left, 0.2 rad/s short
+    assert pid.yaw.integral_sum > 5.0
+    straight = pid.update(0.3, 0.0, 0.3, 0.3, T)  # told to stop turning: the sum restarts from this tick's error
+    assert pid.yaw.integral_sum == pytest.approx(-0.3) and straight.yaw.integral == pytest.approx(0.01 * -0.3)
+    # The same sign at another size keeps it: only a sign (or to or from zero) tells a different command.
+    for _ in range(40):
+        pid.update(0.3, 0.5, 0.3, 0.3, T)
+    before = pid.yaw.integral_sum
+    pid.update(0.3, 0.2, 0.3, 0.3, T)
+    assert pid.yaw.integral_sum == pytest.approx(before * PAPER_GAINS.wind_down - 0.1)
+    pid.update(0.3, -0.2, 0.3, 0.3, T)  # turning the other way
+    assert pid.yaw.integral_sum == pytest.approx(-0.5)
+    # Off: eq. 3's sum runs on across the commands.
+    literal = VelocityPid.from_settings(dataclasses.replace(ControlSettings(), integral_reset_on_sign_change=False))
+    for _ in range(40):
+        literal.update(0.3, 0.5, 0.3, 0.3, T)
+    kept = literal.yaw.integral_sum
+    literal.update(0.3, 0.0, 0.3, 0.3, T)
+    assert literal.yaw.integral_sum == pytest.approx(kept * PAPER_GAINS.wind_down - 0.3)
+
+
+def test_a_drift_at_a_zero_yaw_command_keeps_its_integral_through_heading_holds_corrections() -> None:
+    """Heading hold's correction crosses zero as it steers; the operator's yaw command, zero, does not: the yaw
+    loop's sum is the one it would be without the reset."""
+    with_reset, without = heading_pid(), heading_pid(integral_reset_on_sign_change=False)
+    corrections = []
+    for k in range(200):
+        estimate = 0.05 * math.cos(0.2 * k)  # the heading swings both ways, so the hold steers both ways
+        out = with_reset.update(0.3, 0.0, 0.3, estimate, T)
+        without.update(0.3, 0.0, 0.3, estimate, T)
+        corrections.append(out.heading.correction_rad_s)
+        assert with_reset.yaw.integral_sum == without.yaw.integral_sum
+    assert min(corrections) < 0.0 < max(corrections) and abs(with_reset.yaw.integral_sum) > 0.01
+
+
 def test_zero_yaw_command_alone_still_corrects_yaw() -> None:
     """The paper's broken-wheel run: yaw command 0 while driving; the yaw loop fights the veer."""
     out = paper_pid().update(0.4, 0.0, 0.4, -0.2, T)

@@ -106,6 +106,10 @@ class PidLoop:
         self._last_measured = None
         self._derivative = 0.0
 
+    def clear_integral(self) -> None:
+        """Forget the sum alone (the derivative keeps its memory): a command the sum was not built for."""
+        self._sum = 0.0
+
     def update(self, command: float, measured: float, dt_s: float) -> PidTerms:
         """One control step: command v̂ and measurement v in the loop's unit, dt_s since the previous update."""
         if not math.isfinite(command):
@@ -184,14 +188,18 @@ class VelocityPid:
         *,
         enabled: bool = True,
         zero_command_idle: bool = True,
+        integral_reset_on_sign_change: bool = True,
         heading: HeadingHold | None = None,
     ) -> None:
         self.forward = forward
         self.yaw = yaw
         self.enabled = enabled
         self.zero_command_idle = zero_command_idle
+        self.integral_reset_on_sign_change = integral_reset_on_sign_change
         self.heading = heading
         """None: no heading hold (the paper's controller)."""
+        self._signs: tuple[int, int] | None = None
+        """The previous tick's command signs (forward, yaw; 0 for a zero command); None after a reset."""
 
     @classmethod
     def from_settings(cls, settings: ControlSettings) -> VelocityPid:
@@ -214,6 +222,7 @@ class VelocityPid:
             loop(gains.yaw),
             enabled=settings.pid_enabled,
             zero_command_idle=settings.zero_command_idle,
+            integral_reset_on_sign_change=settings.integral_reset_on_sign_change,
             heading=HeadingHold.from_settings(settings, max_dt_s=max_dt_s) if settings.heading_hold else None,
         )
 
@@ -221,6 +230,7 @@ class VelocityPid:
         """Forget both loops' memory and the held heading."""
         self.forward.reset()
         self.yaw.reset()
+        self._signs = None
         if self.heading is not None:
             self.heading.reset()
 
@@ -246,6 +256,16 @@ class VelocityPid:
             # rest into wheel motion. The loops restart clean when a command arrives.
             self.reset()
             return VelocityCorrection(_passthrough(0.0), _passthrough(0.0), "idle")
+        signs = (_sign(cmd_lin_m_s), _sign(cmd_yaw_rad_s))
+        if self.integral_reset_on_sign_change and self._signs is not None:
+            # What a sum learned tracking one command is wrong for the other: built to make up the slip of a turn,
+            # it would keep a robot told to stop turning turning for as long as its memory (33° over 15 s after a
+            # 0.5 rad/s turn at the paper profile's α, measured). Sign, not size: a weak wheel's drift is learned
+            # at a zero yaw command and kept while it stays zero, heading hold's correction included.
+            for loop, before, now in zip((self.forward, self.yaw), self._signs, signs, strict=True):
+                if now != before:
+                    loop.clear_integral()
+        self._signs = signs
         heading = HEADING_OFF
         if self.heading is not None:
             heading = self.heading.update(
@@ -257,6 +277,11 @@ class VelocityPid:
             "pid",
             heading,
         )
+
+
+def _sign(command: float) -> int:
+    """+1, -1, or 0 for a command within ZERO_COMMAND of zero."""
+    return 0 if abs(command) <= ZERO_COMMAND else (1 if command > 0.0 else -1)
 
 
 def _passthrough(command: float) -> PidTerms:

@@ -119,6 +119,14 @@ class ControlSettings:
             "at rest never creeps the wheels; false applies eq. 3 at zero command too"
         ),
     )
+    integral_reset_on_sign_change: bool = setting(
+        True,
+        doc=(
+            "a command whose sign differs from the previous tick's (zero counting as a sign of its own) starts that "
+            "loop's integral afresh: a sum built for a turn would otherwise keep the robot turning after the turn "
+            "command ends, for as long as the wind-down's memory; false: eq. 3's sum runs on across commands"
+        ),
+    )
     heading_hold: bool = setting(
         False,
         doc=(
