@@ -271,6 +271,42 @@ def yaw_run(
     }
 
 
+TAIL_LIN_M_S = 0.3
+TAIL_YAW_RAD_S = 0.5
+TAIL_TURN_S = 10.0
+TAIL_AFTER_S = 15.0
+
+
+def turn_tail_run(tmp: Path, variant: Variant, seed: int, *, estimator: Path | None = None) -> dict[str, Any]:
+    """The rover driving at TAIL_LIN_M_S and turning at TAIL_YAW_RAD_S for TAIL_TURN_S, then told to go straight
+    (yaw 0) for TAIL_AFTER_S: how far it turns on after the turn command ended (what a PID's sum built for the turn
+    does once the turn is over), on a simulator of noise seed ``seed``."""
+    with _robot(tmp, "rover", variant, seed, estimator) as (run, operator):
+        operator.command = (TAIL_LIN_M_S, TAIL_YAW_RAD_S)
+        start = time.time()
+        _wait(run, TAIL_TURN_S)
+        operator.command = (TAIL_LIN_M_S, 0.0)
+        turned = time.time()
+        _wait(run, TAIL_AFTER_S)
+        end = time.time()
+        operator.command = (0.0, 0.0)
+        frames = run.messages.all("mocap")
+    track = track_from_mocap(frames)
+    if ((track.t_s >= turned) & (track.t_s <= end)).sum() < MIN_FRAMES:
+        raise RigError("too few motion-capture frames after the turn: no ground truth")
+
+    def at(t_s: float) -> float:
+        return float(np.interp(t_s, track.t_s, track.heading_rad))
+
+    return {
+        "variant": variant.key,
+        "seed": seed,
+        "turn_rad": at(turned) - at(start),
+        "after_rad": at(end) - at(turned),
+        "after_last_5_s_rad": at(end) - at(end - 5.0),
+    }
+
+
 def _off_course_since(frames: Sequence[Mapping[str, Any]], start_s: float, now_s: float) -> float | None:
     """How long ago (s) the robot went OFF_COURSE_M off its start line in the frames since ``start_s``; None if
     it has not (or too few frames came yet)."""

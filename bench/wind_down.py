@@ -11,6 +11,11 @@ goatd/control/gains.py's ``PAPER_GAINS.wind_down`` ships; the report marks both.
 figure cannot also be evidence for it: the broken-wheel runs and the live evaluation are where the choice is
 tested.
 
+A long memory has a price this experiment does not show: after a turn, a sum built to make up the turn's slip keeps
+the robot turning. So the sweep also runs bench/closed_loop.py's turn-tail experiment (the rover at 0.3 m/s turning
+at 0.5 rad/s for 10 s, then told to go straight for 15 s) for ``TAIL_CASES``: the old α, the shipped α without and
+with ``control.integral_reset_on_sign_change``, and reports how far the rover turned on after the turn ended.
+
 Writes ``wind_down.md`` and ``wind_down.json`` to ``--out`` (default ``reports/closed_loop``). Exit status: 0 when
 the sweep ran; 1 when the simulator or the daemon did not come up or died (the tail of its stderr printed); 2 for
 bad arguments.
@@ -29,7 +34,19 @@ from typing import Any
 
 import numpy as np
 
-from bench.closed_loop import FULL, YAW_COMMAND_RAD_S, Durations, Variant, closed, yaw_run
+from bench.closed_loop import (
+    FULL,
+    TAIL_AFTER_S,
+    TAIL_LIN_M_S,
+    TAIL_TURN_S,
+    TAIL_YAW_RAD_S,
+    YAW_COMMAND_RAD_S,
+    Durations,
+    Variant,
+    closed,
+    turn_tail_run,
+    yaw_run,
+)
 from bench.sim.rig import RigError
 from goatd.base import jsonsafe
 from goatd.base.revision import git_revision
@@ -45,6 +62,18 @@ REFERENCE_RATE_HZ = 20.0
 def memory_s(alpha: float) -> float:
     """The integral's memory at ``alpha``: the time constant −1 / (ln α · 20 Hz), s (inf for a plain sum)."""
     return math.inf if alpha >= 1.0 else (-1.0 / (math.log(alpha) * REFERENCE_RATE_HZ) if alpha > 0.0 else 0.0)
+
+
+TAIL_CASES = (
+    Variant("alpha_0.95", "α 0.95, reset on a sign change", closed("paper", wind_down=0.95)),
+    Variant(
+        "shipped_no_reset",
+        f"α {PAPER_GAINS.wind_down:g}, no reset",
+        closed("paper", integral_reset_on_sign_change=False),
+    ),
+    Variant("shipped", f"α {PAPER_GAINS.wind_down:g}, reset on a sign change (shipped)", closed("paper")),
+)
+"""The turn-tail cases: the paper profile with the old α, and with its own α without and with the reset."""
 
 
 def variant(alpha: float) -> Variant:
@@ -63,6 +92,38 @@ def sweep(
             run = yaw_run(tmp, variant(alpha), seed, estimator=estimator, durations=durations)
             runs.append({"alpha": alpha, **{k: v for k, v in run.items() if k != "trace"}})
     return runs
+
+
+def tails(tmp: Path, cases: Sequence[Variant], seeds: Sequence[int], *, estimator: Path | None) -> list[dict[str, Any]]:
+    """Every case's turn-tail run on every seed."""
+    runs = []
+    for seed in seeds:
+        for case in cases:
+            print(f"wind-down: seed {seed}, turn tail, {case.name}", file=sys.stderr, flush=True)
+            runs.append({"name": case.name, **turn_tail_run(tmp, case, seed, estimator=estimator)})
+    return runs
+
+
+def summarise_tails(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per case (in the order first run): the mean and min–max over the seeds of the heading turned after the turn
+    command ended, in degrees, and of the turn itself."""
+    rows = []
+    for key in dict.fromkeys(r["variant"] for r in runs):
+        mine = [r for r in runs if r["variant"] == key]
+        after = np.degrees([r["after_rad"] for r in mine])
+        rows.append(
+            {
+                "variant": key,
+                "name": mine[0]["name"],
+                "turn_deg": float(np.degrees(np.mean([r["turn_rad"] for r in mine]))),
+                "after_deg": float(np.mean(after)),
+                "after_min_deg": float(np.min(after)),
+                "after_max_deg": float(np.max(after)),
+                "after_last_5_s_deg": float(np.degrees(np.mean([r["after_last_5_s_rad"] for r in mine]))),
+                "seeds": len(mine),
+            }
+        )
+    return rows
 
 
 def summarise(runs: Sequence[Mapping[str, Any]], shipped: float = PAPER_GAINS.wind_down) -> dict[str, Any]:
@@ -124,6 +185,24 @@ def markdown(report: Mapping[str, Any]) -> str:
         "chosen on.",
         "",
     ]
+    tail_rows = summarise_tails(report.get("tails", []))
+    if tail_rows:
+        lines += [
+            "## After a turn",
+            "",
+            f"The rover at {TAIL_LIN_M_S:g} m/s turning at {TAIL_YAW_RAD_S:g} rad/s for {TAIL_TURN_S:g} s, then told "
+            f"to go straight for {TAIL_AFTER_S:g} s: how far it turned on once the turn command had ended, mean "
+            "(min–max) over the seeds.",
+            "",
+            "| case | the turn ° | turned on after it ° | in its last 5 s ° |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['name']} | {r['turn_deg']:.0f} | {r['after_deg']:.1f} ({r['after_min_deg']:.1f}–"
+            f"{r['after_max_deg']:.1f}) | {r['after_last_5_s_deg']:.1f} |"
+            for r in tail_rows
+        ]
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -133,6 +212,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--alphas", type=float, nargs="+", default=list(ALPHAS), help="the α to run, each in [0, 1]")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="the simulator's noise seeds")
     parser.add_argument("--estimator", type=Path, help="estimator artefact (default: the shipped one)")
+    parser.add_argument("--no-tail", action="store_true", help="the yaw sweep alone, without the turn-tail runs")
     args = parser.parse_args(argv)
     if not all(0.0 <= a <= 1.0 for a in args.alphas):
         parser.error(f"every α must be in [0, 1], found {args.alphas}")
@@ -140,6 +220,7 @@ def main(argv: list[str]) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="wind_down_") as tmp:
             runs = sweep(Path(tmp), args.alphas, args.seeds, estimator=args.estimator, durations=FULL)
+            tail_runs = [] if args.no_tail else tails(Path(tmp), TAIL_CASES, args.seeds, estimator=args.estimator)
     except RigError as exc:
         print(f"python -m bench.wind_down: {exc}", file=sys.stderr)
         return 1
@@ -150,6 +231,7 @@ def main(argv: list[str]) -> int:
         "durations": {"yaw_turn_s": FULL.yaw_turn_s, "yaw_scored_s": FULL.yaw_scored_s},
         "yaw_command_rad_s": YAW_COMMAND_RAD_S,
         "runs": runs,
+        "tails": tail_runs,
     }
     report["summary"] = summarise(runs)
     args.out.mkdir(parents=True, exist_ok=True)

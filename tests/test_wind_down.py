@@ -1,5 +1,6 @@
-"""The wind-down calibration sweep (bench/wind_down.py) on made-up yaw runs: each α's variant is the paper profile
-with that α in force, the report's cells are the seeds' mean and spread, and the α nearest the paper is marked."""
+"""The wind-down calibration sweep (bench/wind_down.py) on made-up runs: each α's variant is the paper profile
+with that α in force, the report's cells are the seeds' mean and spread, the α nearest the paper is marked, and
+the turn-tail cases are the old α and the shipped one without and with the reset."""
 
 from __future__ import annotations
 
@@ -41,7 +42,13 @@ def fake_runs(monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, int]]:
         error = 0.2 - 0.1 * alpha**20 + 0.001 * seed  # falls with α; seeds differ by a little
         return {"steady_error_rad_s": error, "true_yaw_rate_rad_s": 0.8 - error, "trace": {"t_s": [0.0]}}
 
+    def turn_tail_run(tmp: Path, variant: Variant, seed: int, **kwargs: Any) -> dict[str, Any]:
+        kept = variant.control.get("integral_reset_on_sign_change", True)
+        after = 0.02 if kept else 0.5 + 0.01 * seed  # without the reset the rover turns on
+        return {"variant": variant.key, "seed": seed, "turn_rad": 3.0, "after_rad": after, "after_last_5_s_rad": 0.0}
+
     monkeypatch.setattr(wind_down, "yaw_run", yaw_run)
+    monkeypatch.setattr(wind_down, "turn_tail_run", turn_tail_run)
     return called
 
 
@@ -75,7 +82,22 @@ def test_main_writes_the_report_and_refuses_an_alpha_out_of_range(
     data = json.loads((tmp_path / "wind_down.json").read_text())
     assert [r["alpha"] for r in data["summary"]["rows"]] == [0.95, 0.9975]
     assert data["summary"]["shipped_alpha"] == PAPER_GAINS.wind_down
-    assert "**shipped**" in (tmp_path / "wind_down.md").read_text()
+    text = (tmp_path / "wind_down.md").read_text()
+    assert "**shipped**" in text and len(data["tails"]) == len(wind_down.TAIL_CASES)
+    tail_rows = [line for line in text.splitlines() if line.startswith("| α ") and "reset" in line]
+    assert len(tail_rows) == 3 and "| 29.2 (29.2–29.2) |" in tail_rows[1] and "| 1.1 (1.1–1.1) |" in tail_rows[2]
+    assert wind_down.main(["--out", str(tmp_path), "--alphas", "0.95", "--seeds", "1", "--no-tail"]) == 0
+    assert json.loads((tmp_path / "wind_down.json").read_text())["tails"] == []
     with pytest.raises(SystemExit) as exit_info:
         wind_down.main(["--out", str(tmp_path), "--alphas", "1.5"])
     assert exit_info.value.code == 2
+
+
+def test_the_tail_cases_are_the_old_alpha_and_the_shipped_one_without_and_with_the_reset() -> None:
+    controls = [
+        section(ControlSettings, parse_yaml(case.control_yaml, source="case")["control"], source="case")
+        for case in wind_down.TAIL_CASES
+    ]
+    assert [c.gains.wind_down for c in controls] == [0.95, PAPER_GAINS.wind_down, PAPER_GAINS.wind_down]
+    assert [c.integral_reset_on_sign_change for c in controls] == [True, False, True]
+    assert all(c.profile == "paper" and c.pid_enabled and not c.heading_hold for c in controls)
