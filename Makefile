@@ -91,7 +91,8 @@ closed-loop: $(STAMP)
 	$(BIN)/python -m bench.closed_loop --seeds 1 2 3 --out reports/closed_loop
 
 # The paper profile's wind-down alpha, calibrated on the paper's yaw result (bench/wind_down.py): the yaw experiment
-# with the paper's gains and six alphas, 3 seeds, about 10 minutes on 2 cores, into reports/closed_loop/wind_down.*.
+# with the paper's gains and six alphas, and the turn's tail for three cases, 3 seeds, about 13 minutes on 2 cores,
+# into reports/closed_loop/wind_down.*.
 wind-down: $(STAMP)
 	$(BIN)/python -m bench.wind_down --seeds 1 2 3 --out reports/closed_loop
 
