@@ -25,6 +25,10 @@ straight through, so the kick only adds a spike that the acceleration limiter wo
 derivative damps the robot's own motion and nothing else. Its optional low-pass is for higher loop rates, where
 the one-step difference of the estimator's output is noisier.
 
+The sum also starts afresh where eq. 3 does not say so: when both commands are zero (``zero_command_idle``), and
+for one loop when its command changes sign or goes to or from zero (``integral_reset_on_sign_change``). With the
+paper profile's 20 s memory a sum built for a turn would turn the robot on for seconds after the turn ended.
+
 A tick later than ``max_dt_s`` (the loop stalled) integrates at most ``max_dt_s`` and takes no derivative: a
 difference across the gap says nothing about the present. ``dt_s`` comes from the caller's absolute-deadline
 loop (the time since the previous update), never from a clock read here.
