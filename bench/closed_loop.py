@@ -19,6 +19,9 @@ of the report is the mean over the seeds with its spread (min–max), the per-se
   heading before the robot is ``OFF_COURSE_M`` off the start line (or at the end of the run, if it never is).
   Every variant drives for up to ``wheel_s`` (40 s), and a run ends ``OFF_COURSE_TAIL_S`` after the robot went
   off course: the figure is fixed by then. The paper: 300 % farther closed loop, outdoors.
+* **Turn tail** (:func:`turn_tail_run`; run by bench/wind_down.py, not by this command): the rover turning while
+  it drives, then told to go straight; the figure is how far it turns on, what a PID sum built for the turn does
+  after it.
 
 The targets (bench/closed_loop_report.py) are judged on the mean over the seeds, heading hold's on every seed.
 Writes ``closed_loop.md``, ``closed_loop.json`` and ``closed_loop.png`` to ``--out`` (default
