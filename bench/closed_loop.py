@@ -51,9 +51,9 @@ import numpy as np
 
 from bench.closed_loop_report import markdown, plot, summarise
 from bench.live_eval import LINK_YAML
+from bench.report_files import write_report
 from bench.sim.rig import Daemon, Operator, RigError, daemon, simulator
 from bench.sim.truth import Estimates, Track, estimates_from_states, track_from_mocap
-from goatd.base import jsonsafe
 from goatd.base.revision import git_revision
 from goatd.daemon import DaemonSettings
 
@@ -426,10 +426,8 @@ def main(argv: list[str]) -> int:
         "broken_wheel": wheel,
     }
     report["summary"] = summarise(report)
-    args.out.mkdir(parents=True, exist_ok=True)
     text = markdown(report)
-    (args.out / "closed_loop.md").write_text(text)
-    (args.out / "closed_loop.json").write_text(jsonsafe.dumps(report) + "\n")
+    write_report(args.out, "closed_loop", report, text)
     plot(report, args.out / "closed_loop.png")
     print(text)
     return 1 if args.strict and not report["summary"]["all_met"] else 0

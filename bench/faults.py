@@ -46,6 +46,7 @@ import zenoh
 # The live evaluation's wider reply margins: here the simulator, both emulators, the daemon, the recorder and this
 # process share 2 cores, and the default 4 ms margin is for a robot whose only load is goatd.
 from bench.live_eval import LINK_YAML
+from bench.report_files import write_report
 from bench.sim.rig import (
     COMMAND_PERIOD_S,
     Daemon,
@@ -59,7 +60,6 @@ from bench.sim.rig import (
 )
 from drivers.dynamixel.control_table import VELOCITY_UNIT_RAD_S
 from drivers.fake.process import terminate
-from goatd.base import jsonsafe
 from goatd.base.formats.robot_log import read_robot_log
 from goatd.base.layout import WHEELS
 from goatd.daemon import config
@@ -696,11 +696,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"resume {_ms(row.resume_s)}, {'met' if row.met else 'MISSED'} ({time.monotonic() - t0:.0f} s)",
                   flush=True)  # fmt: skip
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()) + f", {time.monotonic() - started:.0f} s"
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "faults.md").write_text(report_markdown(rows, when=when))
     runs = [{"run": i // len(chosen) + 1, **asdict(r)} for i, r in enumerate(rows)]
-    (args.out / "faults.json").write_text(jsonsafe.dumps(runs, indent=2) + "\n")
-    print(f"wrote {args.out / 'faults.md'}")
+    print(f"wrote {write_report(args.out, 'faults', runs, report_markdown(rows, when=when), indent=2)}")
     return 1 if args.strict and not all(r.met for r in rows) else 0
 
 

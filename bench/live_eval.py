@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from bench.report_files import write_report
 from bench.sim.drive import Event, Recording, Script, Segment, drive
 from bench.sim.rig import RigError
 from bench.sim.truth import Estimates, Truth, WindowScore, compare, state_rate_hz
@@ -469,10 +470,8 @@ def main(argv: list[str]) -> int:
             for r, s, o in zip(recordings, scores, observations, strict=True)
         ],
     }
-    args.out.mkdir(parents=True, exist_ok=True)
     text = markdown(report)
-    (args.out / "live.md").write_text(text)
-    (args.out / "live.json").write_text(jsonsafe.dumps(report) + "\n")
+    write_report(args.out, "live", report, text)
     plot(report, args.out / "live.png")
     print(text)
     return 1 if args.strict and not summary["all_met"] else 0

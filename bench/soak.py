@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from bench.live_eval import LINK_YAML
+from bench.report_files import write_report
 from bench.sim.rig import Daemon, Operator, RigError, daemon, loopback_keys, operator_session, simulator
-from goatd.base import jsonsafe
 from goatd.zenoh_session import key
 
 ROBOT = "soak"
@@ -342,10 +342,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             warmup_s=args.warmup_minutes * 60.0,
         )
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "soak.md").write_text(report_markdown(report, when=when))
-    (args.out / "soak.json").write_text(jsonsafe.dumps(asdict(report), indent=2) + "\n")
-    print(report_markdown(report, when=when))
+    text = report_markdown(report, when=when)
+    write_report(args.out, "soak", asdict(report), text, indent=2)
+    print(text)
     ok = report.alive and not report.unrecovered
     ok = ok and (report.rss_growth_after_warmup_kb is None or report.rss_growth_after_warmup_kb < 1024)
     return 0 if ok else 1

@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 
 from bench.closed_loop import FAULTS, OFF_COURSE_M, QUICK, Durations, Variant, broken_wheel_run, closed, yaw_run
+from bench.report_files import write_report
 from bench.sim.rig import RigError
-from goatd.base import jsonsafe
 from goatd.base.revision import git_revision
 from goatd.control.gains import PAPER_GAINS, TUNED_GAINS
 from goatd.daemon import DaemonSettings
@@ -349,10 +349,9 @@ def main(argv: list[str]) -> int:
         "wall_s": time.monotonic() - started,
     }
     tune = report(result, BOUNDS, settings)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "tune.json").write_text(jsonsafe.dumps(tune, indent=1) + "\n")
-    (args.out / "tune.md").write_text(markdown(tune))
-    print(markdown(tune))
+    text = markdown(tune)
+    write_report(args.out, "tune", tune, text, indent=1)
+    print(text)
     return 0
 
 

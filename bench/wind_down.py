@@ -47,8 +47,8 @@ from bench.closed_loop import (
     turn_tail_run,
     yaw_run,
 )
+from bench.report_files import write_report
 from bench.sim.rig import RigError
-from goatd.base import jsonsafe
 from goatd.base.revision import git_revision
 from goatd.control.gains import PAPER_GAINS
 
@@ -234,10 +234,8 @@ def main(argv: list[str]) -> int:
         "tails": tail_runs,
     }
     report["summary"] = summarise(runs)
-    args.out.mkdir(parents=True, exist_ok=True)
     text = markdown(report)
-    (args.out / "wind_down.md").write_text(text)
-    (args.out / "wind_down.json").write_text(jsonsafe.dumps(report) + "\n")
+    write_report(args.out, "wind_down", report, text)
     print(text)
     return 0
 
