@@ -213,26 +213,11 @@ def robot_motion(arrays: dict[str, npt.NDArray[Any]]) -> MotionSignals:
     """The alignment channels from :func:`~goatd.base.formats.sensors.sensors_arrays`, at the records' times."""
     t = np.asarray(arrays["t"], dtype=np.float64)
     yaw = world_yaw_rate(arrays["imu.quaternion_wxyz"], arrays["imu.rate_of_turn_rad_s"])
-    # The IMU sample in a record is age_s old; its yaw rate belongs at t − age_s. Put it back on the records'
-    # times so both channels share one axis (a few ms of interpolation at 20 Hz).
-    age = np.nan_to_num(np.asarray(arrays["imu.age_s"], dtype=np.float64), nan=0.0, posinf=0.0)
-    ok = np.isfinite(yaw)
-    if np.count_nonzero(ok) >= 2:
-        t_imu = t[ok] - age[ok]
-        order = np.argsort(t_imu, kind="stable")
-        yaw_at_t = np.interp(t, t_imu[order], yaw[ok][order], left=np.nan, right=np.nan)
-        yaw_at_t[~ok] = np.nan
-    else:
-        yaw_at_t = np.full_like(t, np.nan)
+    accel = np.linalg.norm(np.asarray(arrays["imu.free_acceleration_m_s2"], dtype=np.float64), axis=1)
+    yaw_at_t, accel_at_t = _imu_at_record_times(t, np.asarray(arrays["imu.age_s"], dtype=np.float64), yaw, accel)
     speed = np.mean(np.asarray(arrays["wheels.velocity_m_s"], dtype=np.float64), axis=1)
     tendon = np.mean(np.asarray(arrays["winches.tendon_length_m"], dtype=np.float64), axis=1)
     tendon_rate = np.gradient(tendon, t) if t.shape[0] > 1 else np.zeros_like(t)
-    accel = np.linalg.norm(np.asarray(arrays["imu.free_acceleration_m_s2"], dtype=np.float64), axis=1)
-    if np.count_nonzero(ok) >= 2:
-        accel_at_t = np.interp(t, t_imu[order], accel[ok][order], left=np.nan, right=np.nan)
-        accel_at_t[~ok] = np.nan
-    else:
-        accel_at_t = np.full_like(t, np.nan)
     return MotionSignals(
         t,
         np.stack(
@@ -245,6 +230,22 @@ def robot_motion(arrays: dict[str, npt.NDArray[Any]]) -> MotionSignals:
             axis=1,
         ),
     )
+
+
+def _imu_at_record_times(t: FloatArray, age_s: FloatArray, yaw: FloatArray, accel: FloatArray) -> list[FloatArray]:
+    """Each IMU channel put back on the records' times ``t``: a record's IMU sample is ``age_s`` old, so it belongs
+    at t − age_s (a few ms of interpolation at 20 Hz). NaN where the yaw rate is missing."""
+    ok = np.isfinite(yaw)
+    if np.count_nonzero(ok) < 2:
+        return [np.full_like(t, np.nan) for _ in (yaw, accel)]
+    t_imu = t[ok] - np.nan_to_num(age_s, nan=0.0, posinf=0.0)[ok]
+    order = np.argsort(t_imu, kind="stable")
+    placed = []
+    for values in (yaw, accel):
+        at_t = np.interp(t, t_imu[order], values[ok][order], left=np.nan, right=np.nan)
+        at_t[~ok] = np.nan
+        placed.append(at_t)
+    return placed
 
 
 def origin_acceleration_m_s2(targets: FrameTargets) -> FloatArray:
