@@ -8,7 +8,8 @@ The recipe is the paper's (§II-B, §III):
   times corrupted with Gaussian noise, sinusoids and time-consistent constant offsets on every input, plus, in a
   share of the copies, a tendon fault (one encoder stuck at its value, or offset, from a random time on, while
   the targets keep the true shape) so that the gate learns when not to believe the tendon lengths;
-* loss Σ_k (f(x)_k − y_k)² / (1 + |y_k|) over the 45 normalised outputs (paper eq. 1), averaged over valid rows;
+* loss Σ_k w_k (f(x)_k − y_k)² / (1 + |y_k|) over the 45 normalised outputs (paper eq. 1, whose w_k are all 1;
+  ``goatd train --velocity-weight`` puts another weight on the six velocities), averaged over valid rows;
 * truncated back-propagation through time over :attr:`TrainSettings.window` steps, the hidden state carried
   (detached) from one window to the next along each sequence, as the daemon carries it at run time;
   sequences are segments of :attr:`TrainSettings.segment` steps cut at random offsets each epoch, starting from
@@ -61,6 +62,11 @@ class TrainSettings:
     sinusoid_amplitude: float = 0.05
     offset_std: float = 0.05
     tendon_fault_share: float = 0.3
+    velocity_weight: float = 1.0
+    """Weight of the six velocity outputs' terms in the loss, the others weighing 1 (eq. 1: all 1). Eq. 1 lets the
+    36 frame-point coordinates outweigh the two rates the PID closes on. 4 lowered round 0's held-out u_x error in
+    every draw, but live its gain was smaller than the spread between training draws, and after a DAgger round it
+    lost (README, "The velocity weight"), so the paper's 1 stays."""
     budget_s: float = 12 * 60.0
     threads: int = 2
 
@@ -244,9 +250,13 @@ def _batches(
 # --- loss and training --------------------------------------------------------------------------------------
 
 
-def paper_loss(prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Paper eq. 1 on normalised outputs: Σ_k (ŷ_k − y_k)² / (1 + |y_k|), averaged over the valid rows."""
-    per_row = ((prediction - target) ** 2 / (1.0 + target.abs())).sum(dim=-1)
+def paper_loss(
+    prediction: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Paper eq. 1 on normalised outputs: Σ_k w_k (ŷ_k − y_k)² / (1 + |y_k|), averaged over the valid rows;
+    ``weights`` (45,) default to 1 (the paper's)."""
+    terms = (prediction - target) ** 2 / (1.0 + target.abs())
+    per_row = (terms if weights is None else terms * weights).sum(dim=-1)
     weight = mask.to(per_row.dtype)
     return (per_row * weight).sum() / weight.sum().clamp(min=1.0)
 
@@ -257,23 +267,35 @@ def _normalise(model: BeliefEncoder, values: FloatArray, which: str) -> torch.Te
     return (tensor - norm.mean) / norm.std
 
 
-def evaluate_loss(model: BeliefEncoder, runs: Sequence[RunData]) -> tuple[float, float]:
-    """Validation: each run whole from the zero state; (loss, frame-point RMSE in mm) over valid rows."""
-    losses, weights, squared, count = [], [], 0.0, 0
+def output_weights(settings: TrainSettings) -> torch.Tensor:
+    """(45,) the loss's weight per output: :attr:`TrainSettings.velocity_weight` on the linear and angular
+    velocities, 1 elsewhere."""
+    weights = torch.ones(contract.N_OUTPUTS)
+    weights[contract.LINEAR_VELOCITY_SLICE] = settings.velocity_weight
+    weights[contract.ANGULAR_VELOCITY_SLICE] = settings.velocity_weight
+    return weights
+
+
+def evaluate_loss(
+    model: BeliefEncoder, runs: Sequence[RunData], weights: torch.Tensor | None = None
+) -> tuple[float, float]:
+    """Validation: each run whole from the zero state; (loss with ``weights``, frame-point RMSE in mm) over
+    valid rows."""
+    losses, row_counts, squared, count = [], [], 0.0, 0
     with torch.no_grad():
         for run in runs:
             x = _normalise(model, _filled(run.inputs), "inputs")[None]
             y = _normalise(model, np.nan_to_num(run.targets), "outputs")[None]
             m = torch.as_tensor(run.mask)[None]
             prediction, _ = model(x, None)
-            losses.append(float(paper_loss(prediction, y, m)))
-            weights.append(float(m.sum()))
+            losses.append(float(paper_loss(prediction, y, m, weights)))
+            row_counts.append(float(m.sum()))
             raw = model.outputs.denormalise(prediction[0]).numpy()[run.mask][:, contract.FRAME_POINT_SLICE]
             truth = run.targets[run.mask][:, contract.FRAME_POINT_SLICE]
             error = (raw - truth).reshape(-1, 12, 3)
             squared += float((error**2).sum(axis=-1).sum())
             count += error.shape[0] * 12
-    loss = float(np.average(losses, weights=weights)) if sum(weights) else math.nan
+    loss = float(np.average(losses, weights=row_counts)) if sum(row_counts) else math.nan
     return loss, 1000.0 * math.sqrt(squared / count) if count else math.nan
 
 
@@ -298,6 +320,7 @@ def train(
     model.set_normalisation(*(torch.as_tensor(v, dtype=torch.float32) for v in statistics(training)))
     seqs = sequences(training, s, rng)
     optimiser = torch.optim.Adam(model.parameters(), lr=s.learning_rate)
+    weights = output_weights(s)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimiser, factor=0.5, patience=max(1, s.patience // 3))
     best_loss, best_state, best_epoch, best_rmse = math.inf, copy.deepcopy(model.state_dict()), 0, math.nan
     history: list[dict[str, float]] = []
@@ -318,7 +341,7 @@ def train(
                     h = h.detach()
                     continue
                 prediction, h = model(x[:, window], h)
-                loss = paper_loss(prediction, y[:, window], mask[:, window])
+                loss = paper_loss(prediction, y[:, window], mask[:, window], weights)
                 optimiser.zero_grad()
                 loss.backward()  # type: ignore[no-untyped-call]
                 torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -330,7 +353,7 @@ def train(
             bar.update(1)
         bar.close()
         model.eval()
-        val_loss, val_rmse = evaluate_loss(model, validation)
+        val_loss, val_rmse = evaluate_loss(model, validation, weights)
         scheduler.step(val_loss)
         history.append({"epoch": epoch, "train_loss": total / max(rows, 1.0), "val_loss": val_loss, "val_mm": val_rmse})
         improved = val_loss < best_loss

@@ -3,6 +3,7 @@ scenario, and a short training that learns a synthetic mapping and exports a loa
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from pathlib import Path
 
@@ -13,7 +14,16 @@ import torch
 from goatd.base import contract
 from policy import export
 from policy.data.build import RunData
-from policy.train import TrainSettings, augment, paper_loss, split_validation, statistics, train, trainable
+from policy.train import (
+    TrainSettings,
+    augment,
+    output_weights,
+    paper_loss,
+    split_validation,
+    statistics,
+    train,
+    trainable,
+)
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -48,6 +58,28 @@ def test_paper_loss_weights_each_error_by_one_plus_the_target() -> None:
     mask = torch.tensor([[True, False]])
     # Only the first row counts: (1 - 0)² / 1 + (0 - 1)² / 2.
     assert float(paper_loss(prediction, target, mask)) == pytest.approx(1.5)
+    # Weighted: 3 · 1 + 0.5 · 0.5.
+    assert float(paper_loss(prediction, target, mask, torch.tensor([3.0, 0.5]))) == pytest.approx(3.25)
+
+
+def test_the_velocity_weight_falls_on_the_six_velocities_only() -> None:
+    weights = output_weights(dataclasses.replace(TrainSettings(), velocity_weight=4.0))
+    velocities = list(range(contract.LINEAR_VELOCITY_SLICE.start, contract.ANGULAR_VELOCITY_SLICE.stop))
+    assert weights.shape == (contract.N_OUTPUTS,) and velocities == list(range(36, 42))
+    assert all(float(w) == (4.0 if k in velocities else 1.0) for k, w in enumerate(weights))
+    assert TrainSettings().velocity_weight == 1.0, "the default is eq. 1's, so make train's recipe is the paper's"
+
+
+@pytest.mark.parametrize("weight", ["0", "-1", "nan"])
+def test_goatd_train_refuses_a_velocity_weight_that_is_not_positive(
+    weight: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from goatd.commands import train as command
+
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    assert command.run(parser.parse_args(["--data", str(tmp_path), "--velocity-weight", weight])) == 2
+    assert "--velocity-weight must be positive" in capsys.readouterr().err
 
 
 def test_augmentation_keeps_time_consistent_offsets_and_faults_only_tendons() -> None:

@@ -33,6 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=80, help="at most this many epochs (early stopping)")
     parser.add_argument("--budget-s", type=float, default=12 * 60.0, help="wall-clock budget for training")
     parser.add_argument(
+        "--velocity-weight",
+        type=float,
+        help="weight of the six velocity outputs in the loss, the others 1 (default: policy.train's; eq. 1: 1)",
+    )
+    parser.add_argument(
         "--patience", type=int, default=10, help="stop after this many epochs without a better validation loss"
     )
 
@@ -46,8 +51,9 @@ def run(args: argparse.Namespace) -> int:
     from policy.data.build import BuildOptions, build_split, read_manifest
     from policy.train import TrainSettings, summary, train, trainable
 
-    if args.epochs < 1 or not args.budget_s > 0:
-        print("goatd train: --epochs and --budget-s must be positive", file=sys.stderr)
+    velocity_weight = TrainSettings.velocity_weight if args.velocity_weight is None else args.velocity_weight
+    if args.epochs < 1 or not args.budget_s > 0 or not velocity_weight > 0:
+        print("goatd train: --epochs, --budget-s and --velocity-weight must be positive", file=sys.stderr)
         return 2
     out = Path(args.out or ("policy/goat_estimator_ungated.pt" if args.ungated else "policy/goat_estimator.pt"))
     started = time.monotonic()
@@ -66,7 +72,12 @@ def run(args: argparse.Namespace) -> int:
         print("goatd train: no training run is aligned; give manual offsets or record more motion", file=sys.stderr)
         return 1
     settings = TrainSettings(
-        seed=args.seed, gated=not args.ungated, epochs=args.epochs, budget_s=args.budget_s, patience=args.patience
+        seed=args.seed,
+        gated=not args.ungated,
+        epochs=args.epochs,
+        budget_s=args.budget_s,
+        patience=args.patience,
+        velocity_weight=velocity_weight,
     )
     result = train(runs, settings, progress=sys.stderr)
     metadata = {
