@@ -117,21 +117,26 @@ def test_resampling_leaves_times_outside_the_take_nan() -> None:
     np.testing.assert_allclose(out[1:4, 42:45], np.tile([0.0, 0.0, -1.0], (3, 1)))  # renormalised
 
 
+def _dataset(factory: pytest.TempPathFactory, root: Path) -> list[dict[str, str]]:
+    """A dataset directory at ``root``: the dynamic run in its training split, the static one in its test split."""
+    runs = []
+    for spec, split in ((DYNAMIC, "train"), (STATIC, "test")):
+        stem = sim_run(factory, *spec)
+        files = {}
+        for key, suffix in (("robot_log", ".robot.jsonl.gz"), ("mocap", ".mocap.csv")):
+            (root / split).mkdir(exist_ok=True)
+            # No truth file next to them: the pipeline must not need it.
+            shutil.copy2(stem.with_suffix(suffix), root / split / (stem.name + suffix))
+            files[key] = f"{split}/{stem.name}{suffix}"
+        runs.append({"name": stem.name, "split": split, **files})
+    (root / "manifest.json").write_text(json.dumps({"schema": "goatd.dataset/1", "runs": runs}))
+    return runs
+
+
 def test_a_dataset_is_built_per_split_from_its_manifest_and_cached(
     tmp_path_factory: pytest.TempPathFactory, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    runs = []
-    for spec, split in ((DYNAMIC, "train"), (STATIC, "test")):
-        stem = sim_run(tmp_path_factory, *spec)
-        files = {}
-        for key, suffix in (("robot_log", ".robot.jsonl.gz"), ("mocap", ".mocap.csv")):
-            (tmp_path / split).mkdir(exist_ok=True)
-            # No truth file next to them: the pipeline must not need it.
-            shutil.copy2(stem.with_suffix(suffix), tmp_path / split / (stem.name + suffix))
-            files[key] = f"{split}/{stem.name}{suffix}"
-        runs.append({"name": stem.name, "split": split, **files})
-    (tmp_path / "manifest.json").write_text(json.dumps({"schema": "goatd.dataset/1", "runs": runs}))
-
+    runs = _dataset(tmp_path_factory, tmp_path)
     built = build.build_dataset(tmp_path)
     assert [r.name for r in built["train"]] == ["g_yawing_in_place__s1"]
     assert [r.name for r in built["test"]] == ["a_static_circle__s2"]
@@ -165,6 +170,50 @@ def test_a_dataset_is_built_per_split_from_its_manifest_and_cached(
     assert calls == ["g_yawing_in_place__s1"] * 3
     assert manual[0].meta["alignment"]["method"] == "manual"
     assert not math.isclose(manual[0].meta["alignment"]["offset_s"], built["train"][0].meta["alignment"]["offset_s"])
+
+
+def test_manual_offsets_are_a_json_object_of_finite_seconds(tmp_path: Path) -> None:
+    path = tmp_path / "offsets.json"
+    path.write_text('{"run_a": 4.73, "run_b": -2}')
+    assert build.read_offsets(path) == {"run_a": 4.73, "run_b": -2.0}
+    for text, match in (
+        ("[4.73]", "JSON object"),
+        ('{"run_a": NaN, "run_b": "1 s", "run_c": true, "run_d": 1}', "not for run_a, run_b, run_c$"),
+        ("{", "unreadable"),
+    ):
+        path.write_text(text)
+        with pytest.raises(DatasetError, match=match):
+            build.read_offsets(path)
+    with pytest.raises(DatasetError, match="unreadable"):
+        build.read_offsets(tmp_path / "missing.json")
+
+
+@pytest.mark.parametrize("command", ["train", "eval"])
+def test_an_offset_for_a_run_the_dataset_lacks_is_refused_before_any_work(
+    command: str, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from goatd.commands import eval as eval_command
+    from goatd.commands import train as train_command
+
+    _dataset(tmp_path_factory, tmp_path)
+    offsets = tmp_path / "offsets.json"
+    # A typo'd name: the run would silently keep its cross-correlated offset.
+    offsets.write_text(json.dumps({"g_yawing_in_place__s1": 4.7, "g_yawing_in_place_s1": 4.7}))
+    module = train_command if command == "train" else eval_command
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    argv = ["--data", str(tmp_path), "--offsets", str(offsets), "--out", str(tmp_path / "out")]
+    if command == "train":
+        assert train_command.run(parser.parse_args(argv)) == 2
+        assert "no run named g_yawing_in_place_s1" in capsys.readouterr().err
+        assert not (tmp_path / "out").exists()
+    else:
+        model = tmp_path / "model.pt"
+        model.write_bytes(b"")  # never loaded: the offsets are checked first
+        with pytest.raises(eval_command.EvalInputError, match=r"no run of .* named g_yawing_in_place_s1$"):
+            eval_command.run(parser.parse_args([*argv, "--model", str(model)]))
 
 
 def test_a_directory_without_a_manifest_is_refused(tmp_path: Path) -> None:

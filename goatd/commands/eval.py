@@ -33,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="align runs the motion and shape channels cannot with the IMU's acceleration too (policy/data/align.py)",
     )
     parser.add_argument(
+        "--offsets",
+        help="JSON file of manual clock offsets, run name -> mocap clock minus robot clock in s, as goatd train's",
+    )
+    parser.add_argument(
         "--embed-metrics",
         action="store_true",
         help="write the headline and unforeseen-fault figures into the artefacts' metadata (make train does, "
@@ -57,16 +61,20 @@ def run(args: argparse.Namespace) -> int:
 
     from goatd.base import jsonsafe
     from policy import baseline, export
-    from policy.data.build import BuildOptions, build_split, read_manifest
+    from policy.data.build import BuildOptions, build_split, read_manifest, read_offsets, unknown_offsets
     from policy.evaluation.report import write_reports
     from policy.evaluation.scoring import EstimatorReport, GyroCorrectedStepper, evaluate
     from policy.evaluation.unforeseen import embedded_metrics, unforeseen_faults
 
     options = BuildOptions(acceleration_fallback=args.align_acceleration)
-    test_runs = build_split(data, args.split, options=options)
+    offsets = read_offsets(args.offsets) if args.offsets else {}
+    unknown = unknown_offsets(offsets, [read_manifest(data)])
+    if unknown:
+        raise EvalInputError(f"{args.offsets}: no run of {data} named {', '.join(unknown)}")
+    test_runs = build_split(data, args.split, manual_offsets_s=offsets, options=options)
     if not test_runs:
         raise EvalInputError(f"{data}: the {args.split!r} split has no runs")
-    train_runs = build_split(data, "train", options=options)
+    train_runs = build_split(data, "train", manual_offsets_s=offsets, options=options)
 
     reports: dict[str, EstimatorReport] = {}
     estimator = export.load(args.model)

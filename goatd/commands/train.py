@@ -30,6 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="align runs the motion and shape channels cannot with the IMU's acceleration too (policy/data/align.py)",
     )
+    parser.add_argument(
+        "--offsets",
+        help="JSON file of manual clock offsets, run name -> mocap clock minus robot clock in s (a sync tap's): "
+        "those runs are not aligned but placed so",
+    )
     parser.add_argument("--epochs", type=int, default=80, help="at most this many epochs (early stopping)")
     parser.add_argument("--budget-s", type=float, default=12 * 60.0, help="wall-clock budget for training")
     parser.add_argument(
@@ -48,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     from goatd.base.revision import git_revision
     from policy import export
-    from policy.data.build import BuildOptions, build_split, read_manifest
+    from policy.data.build import BuildOptions, build_split, read_manifest, read_offsets, unknown_offsets
     from policy.train import TrainSettings, summary, train, trainable
 
     velocity_weight = TrainSettings.velocity_weight if args.velocity_weight is None else args.velocity_weight
@@ -60,7 +65,13 @@ def run(args: argparse.Namespace) -> int:
     datasets = args.data or ["data/sim"]
     manifests = [read_manifest(path) for path in datasets]
     options = BuildOptions(acceleration_fallback=args.align_acceleration)
-    runs, left_out = trainable([run for path in datasets for run in build_split(path, "train", options=options)])
+    offsets = read_offsets(args.offsets) if args.offsets else {}
+    unknown = unknown_offsets(offsets, manifests)
+    if unknown:
+        print(f"goatd train: {args.offsets}: no run named {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    built = [run for path in datasets for run in build_split(path, "train", manual_offsets_s=offsets, options=options)]
+    runs, left_out = trainable(built)
     print(
         f"goatd train: {len(runs)} training runs from {len(datasets)} dataset(s) read in "
         f"{time.monotonic() - started:.0f} s",
@@ -91,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         "training": {
             **summary(result),
             "left_out": {run.name: run.meta["left_out"] for run in left_out},
+            "manual_offsets_s": offsets,
         },
         "metrics": {"validation_frame_point_rmse_mm": result.validation_frame_point_rmse_mm},
     }

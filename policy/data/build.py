@@ -30,7 +30,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal
@@ -286,6 +286,32 @@ def read_manifest(dataset_dir: PathArg) -> dict[str, Any]:
     if not isinstance(manifest, dict) or not isinstance(manifest.get("runs"), list):
         raise DatasetError(f"{path}: not a dataset manifest (no 'runs' list)")
     return manifest
+
+
+def read_offsets(path: PathArg) -> dict[str, float]:
+    """A JSON object of manual clock offsets, run name → mocap clock − robot clock in seconds (what a sync tap at
+    the start of a take measures); :class:`DatasetError` for anything else, so that a typo is not ignored."""
+    try:
+        offsets = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: unreadable offsets: {exc}") from None
+    if not isinstance(offsets, dict):
+        raise DatasetError(f"{path}: offsets must be a JSON object of run name -> seconds")
+    bad = [
+        name
+        for name, value in offsets.items()
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value)
+    ]
+    if bad:
+        raise DatasetError(f"{path}: offsets must be finite numbers of seconds; not for {', '.join(sorted(bad))}")
+    return {str(name): float(value) for name, value in offsets.items()}
+
+
+def unknown_offsets(offsets: Mapping[str, float], manifests: Iterable[Mapping[str, Any]]) -> list[str]:
+    """The names in ``offsets`` that no run of the manifests has, in any split, sorted: offsets for runs that are
+    not there (a typo), which would otherwise be ignored."""
+    names = {str(entry.get("name")) for manifest in manifests for entry in manifest["runs"] if isinstance(entry, dict)}
+    return sorted(set(offsets) - names)
 
 
 def build_split(
