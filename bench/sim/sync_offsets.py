@@ -23,8 +23,8 @@ def sync_offsets(dataset_dir: Path, *, placed_only: bool = False) -> dict[str, f
     manifest = read_manifest(dataset_dir)
     offsets: dict[str, float] = {}
     for entry in manifest["runs"]:
-        log = dataset_dir / str(entry["robot_log"])
-        truth = log.with_name(log.name.removesuffix(".robot.jsonl.gz") + ".truth.json")
+        # bench/sim/dataset.py writes <run>.truth.json beside the run's robot log.
+        truth = (dataset_dir / str(entry["robot_log"])).parent / f"{entry['name']}.truth.json"
         try:
             offsets[str(entry["name"])] = float(
                 json.loads(truth.read_text(encoding="utf-8"))["mocap_clock_minus_robot_clock_s"]
@@ -36,7 +36,7 @@ def sync_offsets(dataset_dir: Path, *, placed_only: bool = False) -> dict[str, f
     if placed_only:
         placed = {
             run.name
-            for split in ("train", "test")
+            for split in sorted({str(entry["split"]) for entry in manifest["runs"]})
             for run in build_split(dataset_dir, split)
             if run.alignment.get("confident")
         }

@@ -67,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
     from policy.evaluation.unforeseen import embedded_metrics, unforeseen_faults
 
     options = BuildOptions(acceleration_fallback=args.align_acceleration)
+    manifest = read_manifest(data)
     offsets = read_offsets(args.offsets) if args.offsets else {}
-    unknown = unknown_offsets(offsets, [read_manifest(data)])
+    unknown = unknown_offsets(offsets, [manifest])
     if unknown:
         raise EvalInputError(f"{args.offsets}: no run of {data} named {', '.join(unknown)}")
     test_runs = build_split(data, args.split, manual_offsets_s=offsets, options=options)
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         from policy import plots as figures
 
         plots = figures.plot_all(reports, out)
-    sha = str(read_manifest(data).get("sha256", ""))[:12]
+    sha = str(manifest.get("sha256", ""))[:12]
     cal = calibration.to_dict()
     notes = [
         f"baseline calibration: sensor→frame rotation {cal['rotation_deg']:.2f}°, forward gain "
@@ -137,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             e_row, a_row = report.scenario("(E)"), report.scenario("(A)")
             metrics = {
                 "split": args.split,
-                "dataset_sha256": str(read_manifest(data).get("sha256", "")),
+                "dataset_sha256": str(manifest.get("sha256", "")),
                 "headline": report.headline(),
                 "scenario_e_frame_points_mm": e_row.metrics()["frame_points_mm"] if e_row else None,
                 "scenario_a_frame_points_mm": a_row.metrics()["frame_points_mm"] if a_row else None,
